@@ -1,0 +1,100 @@
+"""Particle belief: a fixed-capacity particle array with a count (DOMAINS.md C5).
+
+After a real step (a, z) the next belief is either
+  * "tree" (the model's convention): the states stored by simulations that passed the
+    depth-1 node root -> a -> z, or
+  * "rejection": old particles propagated with the real action whose simulated
+    observation equals z (bounded attempts),
+then topped up with up to K particles from the domain's local move, validated against the
+real observation, from at most ``transform_attempts * K`` attempts drawn from the *old*
+belief. An empty result is reported (count 0) and handled by the episode runner.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def initial_belief(domain, cfg, key, params):
+    """P i.i.d. draws of the initial state in a buffer of capacity P + K."""
+    P, C = cfg.particles, cfg.belief_capacity
+    parts = jax.vmap(domain.init_state, in_axes=(0, None))(jax.random.split(key, P), params)
+    buf = jnp.zeros((C, domain.state_size), jnp.int32).at[:P].set(parts)
+    return buf, jnp.int32(P)
+
+
+def _append(buf, count, limit, new_states, accept):
+    """Write accepted rows of ``new_states`` after ``count`` in order, up to ``limit``."""
+    pos = count + jnp.cumsum(accept) - 1
+    keep = accept & (pos < limit)
+    rows = jnp.where(keep, pos, buf.shape[0])               # out of range -> dropped
+    buf = buf.at[rows].set(new_states, mode="drop")
+    return buf, jnp.minimum(count + jnp.sum(accept), limit).astype(jnp.int32)
+
+
+def tree_particles(cfg, out, action, obs, state_size):
+    """Particles stored at root -> action -> obs (the model's node particles)."""
+    C = cfg.belief_capacity
+    match = out.d1_valid & (out.d1_action == action) & (out.d1_obs == obs)
+    buf = jnp.zeros((C, state_size), jnp.int32)
+    return _append(buf, jnp.int32(0), cfg.particles, out.d1_state, match)
+
+
+def rejection_particles(domain, cfg, key, belief, count, action, obs, params):
+    """Propagate old particles with the real action and keep observation matches."""
+    P, C = cfg.particles, cfg.belief_capacity
+
+    def cond(c):
+        return (c[1] < P) & (c[2] < cfg.rejection_rounds)
+
+    def body(c):
+        buf, n, r = c
+        k_idx, k_step = jax.random.split(jax.random.fold_in(key, r))
+        idx = jax.random.randint(k_idx, (P,), 0, count)
+        s2, z, _, done = jax.vmap(domain.step, in_axes=(0, 0, None, None))(
+            jax.random.split(k_step, P), belief[idx], action, params)
+        buf, n = _append(buf, n, P, s2, (z == obs) & ~done)
+        return buf, n, r + 1
+
+    init = (jnp.zeros((C, domain.state_size), jnp.int32), jnp.int32(0), jnp.int32(0))
+    buf, n, _ = jax.lax.while_loop(cond, body, init)
+    return buf, n
+
+
+def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, obs, params):
+    """Top up with up to K local-move particles (attempts in rounds, first accepted
+    attempts kept in attempt order, at most transform_attempts * K attempts)."""
+    K = cfg.num_transforms
+    R = max(K, 16)                                   # attempts per round
+    max_rounds = -(-cfg.transform_attempts * K // R)
+    limit = count + K
+
+    def cond(c):
+        return (c[1] < limit) & (c[2] < max_rounds)
+
+    def body(c):
+        buf, n, r = c
+        k_idx, k_mv = jax.random.split(jax.random.fold_in(key, r))
+        idx = jax.random.randint(k_idx, (R,), 0, old_count)
+        # The last round may hold more attempts than the budget has left.
+        budget = cfg.transform_attempts * K - r * R
+        s2, ok = jax.vmap(domain.local_move, in_axes=(0, 0, None, None, None))(
+            jax.random.split(k_mv, R), old_belief[idx], action, obs, params)
+        ok = ok & (jnp.arange(R) < budget)
+        buf, n = _append(buf, n, limit, s2, ok)
+        return buf, n, r + 1
+
+    buf, n, _ = jax.lax.while_loop(cond, body, (buf, count, jnp.int32(0)))
+    return buf, n
+
+
+def update(domain, cfg, key, old_belief, old_count, search_out, action, obs, params):
+    """The next belief after the real step (action, obs): (int32[C, S], count)."""
+    k_rej, k_tr = jax.random.split(key)
+    if cfg.belief_update == "tree":
+        buf, n = tree_particles(cfg, search_out, action, obs, domain.state_size)
+    else:
+        buf, n = rejection_particles(domain, cfg, k_rej, old_belief, old_count, action, obs,
+                                     params)
+    return add_transforms(domain, cfg, k_tr, old_belief, old_count, buf, n, action, obs,
+                          params)

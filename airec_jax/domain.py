@@ -1,0 +1,265 @@
+"""The domain protocol: static sizes as attributes, behaviour as pure functions.
+
+A domain is a plain Python object (hashable, so it can be a static argument of ``jit``)
+whose methods are pure JAX functions over a fixed-size ``int32[state_size]`` state and a
+parameter pytree (a ``dict`` of float32 scalars, so one batch can mix settings).
+
+Required (POMCP):
+  init_state(key, params) -> int32[S]
+  step(key, state, action, params) -> (int32[S] state', int32 obs, float32 reward, bool done)
+  legal_actions(state, params) -> bool[A]
+  local_move(key, prev_state, action, obs, params) -> (int32[S] state, bool accepted)
+      particle reinvigoration: advance a particle of the *previous* belief with the real
+      action, perturb it, validate against the real observation.
+  worker_activity(state) -> int32   (the true worker activity for traces; -1 if none)
+
+Optional (PGS / RAGE; ``supports_relevance = True``):
+  pgs(state, params) -> float32                          the PGS point function p(s)
+  pgs_delta(state, action, next_state, params) -> f32    incremental p_hat(s,a,s') - p(s)
+  pgs_candidates(state, params) -> bool[A]               PGS-legal rollout candidates
+  entry_action: tuple[int]   IRE feature-table entries, in table order (their action)
+  entry_feature: tuple[int]  the feature of each entry
+  num_features: int
+  apply_features(state, feature_on bool[F]) -> state     write IRE flags into a particle
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Params = Mapping[str, Any]
+
+
+class Domain:
+    """Base class; subclasses set the static attributes and implement the methods."""
+
+    name: str = "domain"
+    num_actions: int
+    num_obs: int
+    state_size: int
+    discount: float = 0.95
+    reward_range: float = 1.0
+    max_steps: int = 100
+    action_names: tuple = ()
+    supports_relevance: bool = False
+    # IRE tables (empty = no features).
+    num_features: int = 0
+    entry_action: tuple = ()
+    entry_feature: tuple = ()
+
+    # ---- parameters -------------------------------------------------------------------
+    def default_params(self) -> dict:
+        return {}
+
+    def make_params(self, **overrides) -> dict:
+        params = dict(self.default_params())
+        for k, v in overrides.items():
+            if k not in params:
+                raise ValueError(
+                    f"{self.name}: unknown parameter {k!r}; allowed: {sorted(params)}")
+            params[k] = v
+        return {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
+
+    # ---- behaviour (override) ---------------------------------------------------------
+    def init_state(self, key, params):
+        raise NotImplementedError
+
+    def step(self, key, state, action, params):
+        raise NotImplementedError
+
+    def legal_actions(self, state, params):
+        return jnp.ones((self.num_actions,), bool)
+
+    def local_move(self, key, prev_state, action, obs, params):
+        raise NotImplementedError
+
+    def worker_activity(self, state):
+        return jnp.int32(-1)
+
+    def apply_features(self, state, feature_on):
+        return state
+
+    # Hashable by identity of configuration, so jit caches per domain instance.
+    def _key(self):
+        return (type(self).__name__, self.name)
+
+    def __hash__(self):
+        return hash(self._key())
+
+    def __eq__(self, other):
+        return type(self) is type(other) and self._key() == other._key()
+
+    def __repr__(self):
+        return f"<{type(self).__name__} {self.name}>"
+
+
+def horizon(discount: float) -> int:
+    """Search depth cap floor(log 0.01 / log gamma) (1000 for gamma = 1), DOMAINS.md A9."""
+    if discount >= 1.0:
+        return 1000
+    return int(np.floor(np.log(0.01) / np.log(discount)))
+
+
+# ---------------------------------------------------------------------------------------
+# check_domain: a validator users can run on their own domain.
+# ---------------------------------------------------------------------------------------
+class DomainCheckError(AssertionError):
+    """Raised by :func:`check_domain` with one clear message per failure."""
+
+
+def _fail(domain, msg):
+    raise DomainCheckError(f"check_domain({domain.name}): {msg}")
+
+
+def check_domain(domain: Domain, params: Params | None = None, num_samples: int = 64,
+                 seed: int = 0) -> None:
+    """Validate a domain's static attributes and pure functions.
+
+    Checks: static sizes, shapes and dtypes of every function, jit-ability, observation
+    range, non-empty legal mask, determinism under a fixed key, and (when
+    ``supports_relevance``) the relevance functions. Raises DomainCheckError naming the
+    first problem found.
+    """
+    for attr in ("num_actions", "num_obs", "state_size"):
+        v = getattr(domain, attr, None)
+        if not isinstance(v, (int, np.integer)) or v <= 0:
+            _fail(domain, f"static attribute {attr} must be a positive int, got {v!r}")
+    if not (0.0 < float(domain.discount) <= 1.0):
+        _fail(domain, f"discount must be in (0, 1], got {domain.discount!r}")
+    if not float(domain.reward_range) > 0:
+        _fail(domain, f"reward_range must be positive, got {domain.reward_range!r}")
+    if not isinstance(domain.max_steps, (int, np.integer)) or domain.max_steps <= 0:
+        _fail(domain, f"max_steps must be a positive int, got {domain.max_steps!r}")
+    params = domain.make_params() if params is None else params
+    A, S, O = domain.num_actions, domain.state_size, domain.num_obs
+
+    def run(fn_name, fn, *args):
+        try:
+            return jax.jit(fn)(*args)
+        except Exception as e:  # noqa: BLE001 - report any failure as one message
+            _fail(domain, f"{fn_name} is not jit-able or failed: {type(e).__name__}: {e}")
+
+    def expect(name, x, shape, dtype_kind):
+        x = jnp.asarray(x)
+        if x.shape != shape:
+            _fail(domain, f"{name} has shape {x.shape}, expected {shape}")
+        if dtype_kind == "int" and x.dtype != jnp.int32:
+            _fail(domain, f"{name} has dtype {x.dtype}, expected int32")
+        if dtype_kind == "bool" and x.dtype != jnp.bool_:
+            _fail(domain, f"{name} has dtype {x.dtype}, expected bool")
+        if dtype_kind == "float" and not jnp.issubdtype(x.dtype, jnp.floating):
+            _fail(domain, f"{name} has dtype {x.dtype}, expected a float")
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_samples)
+    init = jax.vmap(domain.init_state, in_axes=(0, None))
+    states = run("init_state", init, keys, params)
+    expect("init_state(...)", states[0], (S,), "int")
+    again = run("init_state", init, keys, params)
+    if not bool(jnp.all(states == again)):
+        _fail(domain, "init_state is not deterministic under a fixed key")
+
+    legal = run("legal_actions", jax.vmap(domain.legal_actions, in_axes=(0, None)),
+                states, params)
+    expect("legal_actions(...)", legal[0], (A,), "bool")
+
+    def roll(key, state):
+        # Walk a few random legal steps to visit non-initial states too.
+        def body(carry, k):
+            s, done = carry
+            k1, k2 = jax.random.split(k)
+            lg = domain.legal_actions(s, params)
+            a = jax.random.categorical(k1, jnp.where(lg, 0.0, -jnp.inf)).astype(jnp.int32)
+            s2, z, r, d = domain.step(k2, s, a, params)
+            s2 = jnp.where(done, s, s2)
+            return (s2, done | d), (s, a, s2, z, r, d, jnp.any(lg))
+        return jax.lax.scan(body, (state, jnp.bool_(False)), jax.random.split(key, 8))[1]
+
+    out = run("step", jax.vmap(roll), keys, states)
+    s, a, s2, z, r, d, any_legal = out
+    expect("step(...) state", s2[0, 0], (S,), "int")
+    expect("step(...) obs", z[0, 0], (), "int")
+    expect("step(...) reward", r[0, 0], (), "float")
+    expect("step(...) done", d[0, 0], (), "bool")
+    if not bool(jnp.all(any_legal)):
+        _fail(domain, "legal_actions returned an all-False mask for a reachable state")
+    if not bool(jnp.all((z >= 0) & (z < O))):
+        bad = int(z[(z < 0) | (z >= O)][0])
+        _fail(domain, f"step returned observation {bad}, outside [0, num_obs={O})")
+    again = run("step", jax.vmap(roll), keys, states)
+    if not all(bool(jnp.all(x == y)) for x, y in zip(out, again)):
+        _fail(domain, "step is not deterministic under a fixed key")
+
+    flat_s = s.reshape(-1, S)
+    flat_a, flat_z = a.reshape(-1), z.reshape(-1)
+    lkeys = jax.random.split(jax.random.PRNGKey(seed + 1), flat_s.shape[0])
+    lm = run("local_move", jax.vmap(domain.local_move, in_axes=(0, 0, 0, 0, None)),
+             lkeys, flat_s, flat_a, flat_z, params)
+    expect("local_move(...) state", lm[0][0], (S,), "int")
+    expect("local_move(...) accepted", lm[1][0], (), "bool")
+    act = run("worker_activity", jax.vmap(domain.worker_activity), flat_s)
+    expect("worker_activity(...)", act[0], (), "int")
+
+    if domain.supports_relevance:
+        p = run("pgs", jax.vmap(domain.pgs, in_axes=(0, None)), flat_s, params)
+        expect("pgs(...)", p[0], (), "float")
+        dl = run("pgs_delta", jax.vmap(domain.pgs_delta, in_axes=(0, 0, 0, None)),
+                 flat_s, flat_a, s2.reshape(-1, S), params)
+        expect("pgs_delta(...)", dl[0], (), "float")
+        c = run("pgs_candidates", jax.vmap(domain.pgs_candidates, in_axes=(0, None)),
+                flat_s, params)
+        expect("pgs_candidates(...)", c[0], (A,), "bool")
+        if not bool(jnp.all(jnp.any(c, axis=-1))):
+            _fail(domain, "pgs_candidates returned an all-False mask")
+        if len(domain.entry_action) != len(domain.entry_feature):
+            _fail(domain, "entry_action and entry_feature must have the same length")
+        if any(not 0 <= e < A for e in domain.entry_action):
+            _fail(domain, f"entry_action must lie in [0, num_actions={A})")
+        if any(not 0 <= f < domain.num_features for f in domain.entry_feature):
+            _fail(domain, f"entry_feature must lie in [0, num_features={domain.num_features})")
+        if len(set(domain.entry_action)) != len(domain.entry_action):
+            _fail(domain, "each action may belong to at most one IRE entry")
+        on = jnp.zeros((domain.num_features,), bool)
+        fs = run("apply_features", jax.vmap(domain.apply_features, in_axes=(0, None)),
+                 flat_s, on)
+        expect("apply_features(...)", fs[0], (S,), "int")
+
+
+@dataclasses.dataclass(frozen=True)
+class DomainSpec:
+    """A registered (domain, setting): the domain instance and its parameter overrides."""
+    domain: Domain
+    params: dict
+    description: str = ""
+
+
+def noisy_field_obs(key, fields, sizes, accuracy):
+    """Noisy reading of a worker triple (DOMAINS.md A4/B4).
+
+    With probability ``accuracy`` the true fields are returned; otherwise one field,
+    chosen uniformly, is replaced by a uniform value over its whole range (possibly the
+    same). ``fields``: int32[3]; ``sizes``: static tuple of 3 ints. Returns int32[3].
+    """
+    u = jax.random.uniform(key, (3,))
+    which = jnp.minimum((u[1] * 3).astype(jnp.int32), 2)
+    sizes_a = jnp.asarray(sizes, jnp.int32)
+    value = jnp.minimum((u[2] * sizes_a[which]).astype(jnp.int32), sizes_a[which] - 1)
+    noisy = (u[0] >= accuracy)
+    replaced = fields.at[which].set(value)
+    return jnp.where(noisy, replaced, fields)
+
+
+def coin(u, p):
+    """Bernoulli draw from a uniform sample: true with probability p (the model's U < p)."""
+    return u < p
+
+
+def randint_from(u, n):
+    """Uniform integer on {0..n-1} from a uniform sample u in [0, 1)."""
+    return jnp.minimum((u * n).astype(jnp.int32), n - 1)
+
+
+Factory = Callable[[], Domain]

@@ -1,0 +1,117 @@
+"""Episode runner: B seeded episodes in one jitted call (DOMAINS.md C2, C5, C7).
+
+One episode: for t < max_steps: search from the particle belief, take the final action
+in the real (unshaped) environment, stop if terminal, else update the belief; with IRE,
+revise the features. If the belief ever empties, the rest of the episode is played by the
+rollout policy on the true state (the model's fallback), and the episode is counted in
+``belief_empty``. Episode i's randomness derives from (seed, i) alone, so its result does
+not depend on the batch it runs in.
+"""
+from __future__ import annotations
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from airec_jax import belief as belief_lib, relevance, search as search_lib
+from airec_jax.config import PlannerConfig
+
+
+@chex.dataclass(frozen=True)
+class EpisodeResult:
+    """Per-episode outputs ([B] prefix when batched). T = domain.max_steps.
+
+    discounted_return, undiscounted_return: float32  real, unshaped rewards
+    steps: int32                real robot steps taken
+    terminal: bool              the episode reached a terminal state
+    belief_empty: int32         1 if the belief emptied and the fallback played on
+    actions, observations: int32[T]  per step (-1 after the end)
+    rewards: float32[T]         per step (0 after the end)
+    activity: int32[T]          the true worker activity after each step (-1 after the end)
+    """
+    discounted_return: chex.Array
+    undiscounted_return: chex.Array
+    steps: chex.Array
+    terminal: chex.Array
+    belief_empty: chex.Array
+    actions: chex.Array
+    observations: chex.Array
+    rewards: chex.Array
+    activity: chex.Array
+
+
+def episode_key(seed: int, index):
+    return jax.random.fold_in(jax.random.PRNGKey(seed), index)
+
+
+def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult:
+    T = domain.max_steps
+    k_true, k_bel, k_steps = jax.random.split(key, 3)
+    true_state = domain.init_state(k_true, params)
+    bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params)
+    E = len(domain.entry_action)
+    F = max(domain.num_features, 1)
+
+    def body(c):
+        t = c["t"]
+        k_search, k_final, k_env, k_bel_up, k_fb, k_ire = jax.random.split(
+            jax.random.fold_in(k_steps, t), 6)
+        out = search_lib.search(domain, cfg, knobs, params, k_search, c["belief"],
+                                jnp.maximum(c["count"], 1), c["table"])
+        legal = domain.legal_actions(c["belief"][0], params)
+        if cfg.use_ire:
+            legal = legal & relevance.final_action_mask(domain, c["feature_on"])
+        a_plan = search_lib.final_action(domain, k_final, out.tree, legal)
+        a_fb = relevance.rollout_action(domain, cfg, k_fb, c["state"], params)
+        a = jnp.where(c["fallback"], a_fb, a_plan)
+        s2, z, r, done = domain.step(k_env, c["state"], a, params)
+
+        new_bel, new_count = belief_lib.update(domain, cfg, k_bel_up, c["belief"],
+                                               jnp.maximum(c["count"], 1), out, a, z, params)
+        empty = ~c["fallback"] & ~done & (new_count == 0)
+        table, feature_on = out.table, c["feature_on"]
+        if cfg.use_ire:
+            feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
+            new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
+        keep_old = c["fallback"]          # the belief no longer matters in fallback
+        return dict(
+            t=t + 1, done=done, state=s2,
+            belief=jnp.where(keep_old, c["belief"], new_bel),
+            count=jnp.where(keep_old, c["count"], new_count),
+            fallback=c["fallback"] | empty,
+            table=table, feature_on=feature_on,
+            disc_ret=c["disc_ret"] + c["disc"] * r, undisc_ret=c["undisc_ret"] + r,
+            disc=c["disc"] * domain.discount,
+            actions=c["actions"].at[t].set(a), observations=c["observations"].at[t].set(z),
+            rewards=c["rewards"].at[t].set(r),
+            activity=c["activity"].at[t].set(domain.worker_activity(s2)),
+        )
+
+    init = dict(
+        t=jnp.int32(0), done=jnp.bool_(False), state=true_state, belief=bel, count=count,
+        fallback=jnp.bool_(False), table=relevance.empty_table(domain),
+        feature_on=jnp.ones((F,), bool),
+        disc_ret=jnp.float32(0.0), undisc_ret=jnp.float32(0.0), disc=jnp.float32(1.0),
+        actions=jnp.full((T,), -1, jnp.int32), observations=jnp.full((T,), -1, jnp.int32),
+        rewards=jnp.zeros((T,), jnp.float32), activity=jnp.full((T,), -1, jnp.int32),
+    )
+    del E
+    c = jax.lax.while_loop(lambda c: (c["t"] < T) & ~c["done"], body, init)
+    return EpisodeResult(
+        discounted_return=c["disc_ret"], undiscounted_return=c["undisc_ret"], steps=c["t"],
+        terminal=c["done"], belief_empty=c["fallback"].astype(jnp.int32),
+        actions=c["actions"], observations=c["observations"], rewards=c["rewards"],
+        activity=c["activity"])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def run_batch(domain, cfg, keys, params, knobs) -> EpisodeResult:
+    """Run len(keys) episodes at once. params: pytree with a leading batch axis [B]."""
+    return jax.vmap(lambda k, p: run_episode(domain, cfg, k, p, knobs))(keys, params)
+
+
+def batch_keys(seed: int, indices):
+    """Episode keys for the given episode indices: key_i = fold_in(PRNGKey(seed), i)."""
+    return jax.vmap(lambda i: episode_key(seed, i))(jnp.asarray(indices, jnp.uint32))

@@ -1,0 +1,134 @@
+"""Run one cell (domain, setting, planner, budget) of E seeded episodes and summarise it.
+
+``run_cell`` is what ``airec run`` and the sweeps call. Its summary carries the statistics
+of DOMAINS.md C7 (standard error with the population variance) and the provenance
+(jax version, device, git commit).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from airec_jax import registry
+from airec_jax.config import ConfigError, KNOB_NAMES, PlannerConfig, make_knobs
+from airec_jax.episode import batch_keys, run_batch
+
+_CACHE_READY = False
+
+
+def enable_compilation_cache(path: str | None = None) -> None:
+    """Turn on JAX's persistent compilation cache (compile once per budget, ever)."""
+    global _CACHE_READY
+    if _CACHE_READY:
+        return
+    path = path or os.environ.get("AIREC_JAX_CACHE",
+                                  os.path.join(os.path.expanduser("~"), ".cache", "airec_jax"))
+    try:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    except Exception:  # noqa: BLE001 - the cache is an optimisation only
+        pass
+    _CACHE_READY = True
+
+
+def git_commit() -> str:
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=5)
+        commit = out.stdout.strip() or "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, timeout=5).stdout
+        return commit + ("-dirty" if dirty.strip() else "")
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
+
+
+def mean_se(x):
+    """Mean and standard error with the population variance (DOMAINS.md C7)."""
+    x = np.asarray(x, np.float64)
+    return float(x.mean()), float(np.sqrt(x.var() / len(x)))
+
+
+def build(domain: str, setting: str | None, planner: str, sims: int, particles=None,
+          **options):
+    """Resolve names to (spec, PlannerConfig, knobs); ConfigError on bad input."""
+    try:
+        spec = registry.get(domain, setting)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    knob_args = {k: options.pop(k) for k in list(options) if k in KNOB_NAMES}
+    cfg = PlannerConfig(planner=planner, num_simulations=sims, num_particles=particles,
+                        **options)
+    if cfg.needs_relevance and not spec.domain.supports_relevance:
+        raise ConfigError(f"planner {planner!r} needs PGS/IRE support, which domain "
+                          f"{domain!r} does not have; use --planner pomcp")
+    return spec, cfg, make_knobs(spec.domain, **knob_args)
+
+
+def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
+             sims: int = 1024, episodes: int = 100, seed: int = 0, particles=None,
+             first_episode: int = 0, return_traces: bool = False, **options) -> dict:
+    """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes <= 0:
+        raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
+    enable_compilation_cache()
+    dom = spec.domain
+    params = dom.make_params(**spec.params)
+    params = jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
+    keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
+
+    t0 = time.perf_counter()
+    compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(compiled(keys, params, knobs))
+    wall = time.perf_counter() - t0
+
+    disc = np.asarray(res.discounted_return, np.float64)
+    undisc = np.asarray(res.undiscounted_return, np.float64)
+    steps = np.asarray(res.steps)
+    d_mean, d_se = mean_se(disc)
+    u_mean, u_se = mean_se(undisc)
+    total_sims = int(steps.sum()) * sims
+    summary = {
+        "domain": domain, "setting": setting or registry.DEFAULT_SETTING[domain],
+        "planner": planner, "sims": sims, "episodes": episodes, "seed": seed,
+        "first_episode": first_episode,
+        "discounted_return_mean": d_mean, "discounted_return_se": d_se,
+        "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+        "terminal_fraction": float(np.mean(np.asarray(res.terminal))),
+        "mean_steps": float(steps.mean()),
+        "belief_empty_episodes": int(np.sum(np.asarray(res.belief_empty))),
+        "episode_returns": [float(x) for x in disc],
+        "episode_undiscounted_returns": [float(x) for x in undisc],
+        "episode_steps": [int(x) for x in steps],
+        "wall_seconds": wall, "compile_seconds": compile_s,
+        "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
+        "config": dataclasses.asdict(cfg),
+        "knobs": {k: float(v) for k, v in knobs.items()},
+        "params": {k: float(v) for k, v in dom.make_params(**spec.params).items()},
+        "jax_version": jax.__version__, "device": device_name(), "git_commit": git_commit(),
+    }
+    if return_traces:
+        summary["traces"] = {
+            "actions": np.asarray(res.actions).tolist(),
+            "observations": np.asarray(res.observations).tolist(),
+            "rewards": np.asarray(res.rewards).tolist(),
+            "activity": np.asarray(res.activity).tolist(),
+        }
+    return summary

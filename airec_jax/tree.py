@@ -1,0 +1,116 @@
+"""Static-capacity search tree (struct of arrays, one tree per episode).
+
+One search adds at most one belief node per simulation, so ``num_simulations + 1`` nodes
+always suffice: the tree never overflows at any budget. Belief-node children are keyed by
+(node, action, observation) in an open-addressing hash table with at least 2x as many
+slots as nodes (load <= 0.5), so memory is O(N * A), never O(N * A * O).
+"""
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+EMPTY = -1          # empty hash slot / no child
+ROOT = 0
+UNVISITED_BONUS = 1e10   # UCB value of an action with n_a = 0 (DOMAINS.md C3)
+
+
+@chex.dataclass(frozen=True)
+class Tree:
+    """Search tree for one episode. M = capacity (N + 1), A = actions, H = hash slots.
+
+    node_visits: int32[M]       visits of each belief node
+    child_visits: int32[M, A]   n(node, a)
+    child_value: float32[M, A]  sum of returns backed up through (node, a)
+    hash_keys: int32[H]         (node * A + a) * O + z, or EMPTY
+    hash_vals: int32[H]         the child node of that key
+    num_nodes: int32[]          nodes in use (the root is node 0)
+    """
+    node_visits: chex.Array
+    child_visits: chex.Array
+    child_value: chex.Array
+    hash_keys: chex.Array
+    hash_vals: chex.Array
+    num_nodes: chex.Array
+
+
+def hash_slots(capacity: int) -> int:
+    """Smallest power of two >= 2 * capacity."""
+    return 1 << max(1, (2 * capacity - 1).bit_length())
+
+
+def check_key_space(capacity: int, num_actions: int, num_obs: int) -> None:
+    if capacity * num_actions * num_obs >= 2 ** 31:
+        raise ValueError(
+            f"num_simulations too large for this domain: (N+1)*A*O = "
+            f"{capacity * num_actions * num_obs} must stay below 2^31")
+
+
+def empty_tree(capacity: int, num_actions: int) -> Tree:
+    h = hash_slots(capacity)
+    return Tree(
+        node_visits=jnp.zeros((capacity,), jnp.int32),
+        child_visits=jnp.zeros((capacity, num_actions), jnp.int32),
+        child_value=jnp.zeros((capacity, num_actions), jnp.float32),
+        hash_keys=jnp.full((h,), EMPTY, jnp.int32),
+        hash_vals=jnp.full((h,), EMPTY, jnp.int32),
+        num_nodes=jnp.int32(1),
+    )
+
+
+def edge_key(node, action, obs, num_actions: int, num_obs: int):
+    return (node * num_actions + action) * num_obs + obs
+
+
+def _hash(key, num_slots: int):
+    bits = num_slots.bit_length() - 1
+    h = key.astype(jnp.uint32) * jnp.uint32(0x9E3779B1)
+    return (h >> jnp.uint32(32 - bits)).astype(jnp.int32)
+
+
+def lookup(tree: Tree, key):
+    """Find ``key``: returns (child node or EMPTY, slot). On a miss ``slot`` is the empty
+    slot where the key would be inserted (linear probing; the table is never full)."""
+    num_slots = tree.hash_keys.shape[0]
+
+    def cond(slot):
+        k = tree.hash_keys[slot]
+        return (k != EMPTY) & (k != key)
+
+    slot = jax.lax.while_loop(cond, lambda s: (s + 1) & (num_slots - 1), _hash(key, num_slots))
+    found = tree.hash_keys[slot] == key
+    return jnp.where(found, tree.hash_vals[slot], EMPTY), slot
+
+
+def insert(tree: Tree, do_insert, slot, key) -> Tree:
+    """Add a node as the child stored at ``slot`` (from a missed lookup) if do_insert."""
+    node = tree.num_nodes
+    return tree.replace(
+        hash_keys=tree.hash_keys.at[slot].set(jnp.where(do_insert, key, tree.hash_keys[slot])),
+        hash_vals=tree.hash_vals.at[slot].set(jnp.where(do_insert, node, tree.hash_vals[slot])),
+        num_nodes=node + do_insert.astype(jnp.int32),
+    )
+
+
+def q_values(tree: Tree, node):
+    """Mean value of each action at ``node`` (0 for unvisited actions). float32[A]."""
+    n = tree.child_visits[node]
+    return jnp.where(n > 0, tree.child_value[node] / jnp.maximum(n, 1), 0.0)
+
+
+def argmax_random_ties(key, scores, mask):
+    """Index of a maximal masked score, exact ties broken uniformly at random."""
+    scores = jnp.where(mask, scores, -jnp.inf)
+    best = scores == jnp.max(scores)
+    u = jax.random.uniform(key, scores.shape)
+    return jnp.argmax(jnp.where(best & mask, u, -1.0)).astype(jnp.int32)
+
+
+def ucb_action(key, tree: Tree, node, legal, exploration):
+    """UCB1: Q(a) + c sqrt(ln(N_v + 1) / n_a); n_a = 0 gives +1e10; random ties."""
+    n = tree.child_visits[node]
+    nv = tree.node_visits[node].astype(jnp.float32)
+    bonus = exploration * jnp.sqrt(jnp.log(nv + 1.0) / jnp.maximum(n, 1).astype(jnp.float32))
+    scores = jnp.where(n > 0, q_values(tree, node) + bonus, UNVISITED_BONUS)
+    return argmax_random_ties(key, scores, legal)
