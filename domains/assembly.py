@@ -227,7 +227,7 @@ class Assembly(Domain):
         """The initial state for given glue types (int[2]); B1's only randomness."""
         kc = self.num_containers
         z2, zk = jnp.zeros((2,), jnp.int32), jnp.zeros((kc,), jnp.int32)
-        i32 = lambda x: jnp.int32(x)  # noqa: E731
+        i32 = jnp.int32
         return self.pack(dict(
             act=i32(NONE), pose=i32(POSE_NONE), out=i32(OK), cur=i32(0), glue=i32(NO_GLUE),
             type=jnp.asarray(types, jnp.int32), asm=z2, done=z2,

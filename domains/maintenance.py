@@ -141,12 +141,16 @@ class Maintenance(Domain):
         r = jnp.where(is_bring, 0.0, -0.5 - 2.0 * (out_perc == FAIL))
 
         # Bring: travel ticks (terminal flags ignored), penalty after each.
-        s = state
-        for t in range(MAX_TRAVEL):
+        # A loop, not an unrolled block: this step is inlined in many places (tree,
+        # rollouts, PGS look-ahead, local moves) and unrolling multiplies compile time.
+        def travel(t, c):
+            s, r = c
             ticked, _ = self.worker_tick(u[t], s, params)
             on = is_bring & (t < cost)
             s = jnp.where(on, ticked, s)
-            r = r - jnp.where(on, 2.0 * self._missing(s), 0.0)
+            return s, r - jnp.where(on, 2.0 * self._missing(s), 0.0)
+
+        s, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (state, r))
         was_present = s[PRESENT0 + j] == 1
         needed_j = s[NEEDED0 + j] == 1
         deliver = jnp.where(was_present, -10.0, jnp.where(needed_j, 5.0, -10.0))

@@ -15,6 +15,7 @@ MODEL = Assembly(MODEL_LAYOUT)
 PAPER = Assembly(PAPER_LAYOUT)
 PARAMS = MODEL.make_params()
 GAMMA = 0.95
+SAMPLES = 50_000   # one batch size for every sampled check, so each batched jit compiles once
 
 
 def keys(n, seed=0):
@@ -131,7 +132,7 @@ def test_late_glue_costs_a_failed_glue_and_a_wait():
 
 @pytest.mark.parametrize("domain,poses", [(MODEL, 10), (PAPER, 9)], ids=["model", "paper"])
 def test_initial_perceive_probability(domain, poses):
-    n = 100_000
+    n = SAMPLES
     _, z, r, _ = batched_step(domain)(keys(n, 7), start(domain), jnp.int32(0), PARAMS)
     p_theory = 0.85 + 0.05 * (1 / 4 + 1 / poses + 1 / 2)     # 0.8925 for the model
     p = float(jnp.mean(z == 1))
@@ -194,8 +195,8 @@ def test_inspection_costs_and_container_reading():
     for a in range(0, 2 + MODEL.num_containers):
         assert one_step(MODEL, s, a)[2] == -0.5
     s = s.at[11 + 4].set(0)
-    _, z_empty, _, _ = batched_step(MODEL)(keys(20_000), s, jnp.int32(2 + 4), PARAMS)
-    _, z_full, _, _ = batched_step(MODEL)(keys(20_000), s, jnp.int32(2 + 3), PARAMS)
+    _, z_empty, _, _ = batched_step(MODEL)(keys(SAMPLES), s, jnp.int32(2 + 4), PARAMS)
+    _, z_full, _, _ = batched_step(MODEL)(keys(SAMPLES), s, jnp.int32(2 + 3), PARAMS)
     assert abs(float(jnp.mean(z_empty == 0)) - 0.85) < 0.01
     assert abs(float(jnp.mean(z_full == 1)) - 0.85) < 0.01
 
@@ -241,11 +242,11 @@ def test_q14_defective_empty_flag():
 @pytest.mark.parametrize("domain,low,high", [(MODEL, 2, 3), (PAPER, 1, 2)],
                          ids=["model", "paper"])
 def test_truck_inspection_accuracy_depends_on_progress(domain, low, high):
-    n = 20_000
+    n = SAMPLES
     for asm, acc, informative in [(low, 0.5, False), (high, 0.85, True)]:
         s = start(domain, types=(1, 0)).at[ASM0].set(asm)
         s2, z, r, _ = batched_step(domain)(keys(n, asm), s, jnp.int32(1), PARAMS)
-        assert abs(float(jnp.mean(z == 1)) - acc) < 0.015, (asm, float(jnp.mean(z == 1)))
+        assert abs(float(jnp.mean(z == 1)) - acc) < 0.01, (asm, float(jnp.mean(z == 1)))
         assert np.all(np.asarray(r) == -0.5)
         d0 = np.asarray(s2[:, domain.evidence0])
         if informative:
@@ -285,32 +286,28 @@ def test_pgs_delta_restock():
 
 def test_pgs_delta_truck_inspection():
     s = start(types=(0, 1)).at[ASM0].set(3).at[MODEL.evidence0].set(1)
-    s2, z, _, _ = batched_step(MODEL)(keys(200), s, jnp.int32(1), PARAMS)
+    s2, z, _, _ = batched_step(MODEL)(keys(SAMPLES), s, jnp.int32(1), PARAMS)
     delta = jax.vmap(MODEL.pgs_delta, in_axes=(None, None, 0, None))(s, jnp.int32(1), s2,
                                                                       PARAMS)
     # Reading "0" gives d = 2 (certain): +0.5; reading "1" gives d = 0: still uncertain.
     np.testing.assert_array_equal(np.asarray(delta), np.where(np.asarray(z) == 0, 0.5, 0.0))
-    assert 0 < int(jnp.sum(z == 0)) < 200
+    assert 0 < int(jnp.sum(z == 0)) < SAMPLES
 
 
-def visited_states(domain, n=256, steps=30):
-    def walk(key):
-        def body(s, k):
-            ka, ks = jax.random.split(k)
-            a = jax.random.randint(ka, (), 0, domain.num_actions)
-            s2 = domain.step(ks, s, a, PARAMS)[0]
-            return s2, s2
-        s0 = domain.init_state(key, PARAMS)
-        return jax.lax.scan(body, s0, jax.random.split(key, steps))[1]
-    return jax.jit(jax.vmap(walk))(keys(n, 5)).reshape(-1, domain.state_size)
+def arbitrary_states(domain, n=2000):
+    """States with every field drawn at random over its range (bounds: [lo, hi))."""
+    kc = domain.num_containers
+    lo = [0, 0, 0, 0, -1, 0, 0, 0, 0, 0, 0] + [0] * 4 * kc + [-6, -6]
+    hi = [4, domain.num_poses, 2, 2, 2, 2, 2, 6, 6, 2, 2] + [16] * kc + [2] * 3 * kc + [7, 7]
+    return jax.random.randint(jax.random.PRNGKey(5), (n, domain.state_size),
+                              jnp.asarray(lo), jnp.asarray(hi))
 
 
 @pytest.mark.parametrize("domain", [MODEL, PAPER], ids=["model", "paper"])
 def test_pgs_candidates_never_inspect(domain):
     kc = domain.num_containers
-    states = visited_states(domain)
-    flags = jax.random.bernoulli(jax.random.PRNGKey(2), 0.5, (states.shape[0], kc))
-    states = states.at[:, domain.active0:domain.active0 + kc].set(flags.astype(jnp.int32))
+    states = arbitrary_states(domain)
+    flags = states[:, domain.active0:domain.active0 + kc] == 1
     c = np.asarray(jax.vmap(domain.pgs_candidates, in_axes=(0, None))(states, PARAMS))
     assert c.shape == (states.shape[0], domain.num_actions)
     assert np.all(c[:, 0]) and not np.any(c[:, 1:2 + kc])
@@ -342,14 +339,14 @@ def batched_local_move(domain):
 
 
 def test_local_move_after_glue_is_always_accepted():
-    s, acc = batched_local_move(MODEL)(keys(3000), start(), jnp.int32(MODEL.glue_action0),
+    s, acc = batched_local_move(MODEL)(keys(SAMPLES), start(), jnp.int32(MODEL.glue_action0),
                                        jnp.int32(1), PARAMS)
     assert bool(jnp.all(acc))
     assert np.all(np.asarray(s[:, GLUE_HELD]) == 0)        # the real action was applied
 
 
 def test_local_move_q14_rejects_container_0_after_its_restock():
-    n = 60_000
+    n = SAMPLES
     a = jnp.int32(MODEL.restock_action0 + 0)
     _, acc = batched_local_move(MODEL)(keys(n), start(), a, jnp.int32(1), PARAMS)
     assert bool(jnp.all(acc))                               # no empty container: no flag
@@ -360,7 +357,7 @@ def test_local_move_q14_rejects_container_0_after_its_restock():
 
 
 def test_local_move_transforms():
-    n = 30_000
+    n = SAMPLES
     s, acc = batched_local_move(MODEL)(keys(n, 1), start(types=(0, 1)),
                                        jnp.int32(MODEL.glue_action0), jnp.int32(1), PARAMS)
     base, _, _, _ = one_step(MODEL, start(types=(0, 1)), MODEL.glue_action0)

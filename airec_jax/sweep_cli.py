@@ -1,0 +1,135 @@
+"""``airec sweep`` and ``airec plot`` (registered by ``cli.make_parser``).
+
+    airec sweep CONFIG.toml [--out DIR] [--max-sims N] [--episodes E] [--seed S]
+    airec sweep --preset paper|quick|smoke [--out DIR] [--max-sims N] [--episodes E]
+                [--pgs | --no-pgs] [--seed S]
+    airec plot RESULTS_DIR [--paper PATH/paper_results.json]
+
+Imports stay light here (no jax) so that ``airec --help`` is fast.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _fail(msg, code=2):
+    sys.stderr.write(f"airec: error: {msg}\n")
+    raise SystemExit(code)
+
+
+def _nonneg_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got "
+                                         f"{text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {v}")
+    return v
+
+
+def add_commands(sub, positive_int):
+    from airec_jax.presets import PRESETS
+
+    p = sub.add_parser("sweep", help="run a grid of cells (resumable)",
+                       description="Run a grid of (domain, setting, planner, sims) cells, "
+                       "one JSON file per finished cell; rerunning resumes.")
+    p.add_argument("config", nargs="?", default=None, help="sweep config (TOML)")
+    p.add_argument("--preset", default=None, choices=None,
+                   help=f"a named sweep instead of a config: {', '.join(PRESETS)}")
+    p.add_argument("--out", default=None,
+                   help="results folder (default: the config's 'out', or results/<name>)")
+    p.add_argument("--max-sims", type=positive_int("max-sims"), default=None,
+                   help="drop budgets above N (for quick: both problems go up to N)")
+    p.add_argument("--episodes", type=positive_int("episodes"), default=None,
+                   help="episodes per cell (overrides the config)")
+    p.add_argument("--seed", type=_nonneg_int, default=None,
+                   help="seed shared by all cells (overrides the config; default 0)")
+    p.add_argument("--pgs", default=None, action=argparse.BooleanOptionalAction,
+                   help="presets: add (or drop) PGS as an extra planner")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate and list the cells and their state; run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep, _parser=p)
+
+    q = sub.add_parser("plot", help="figures and Table 1 from a results folder",
+                       description="Write RESULTS_DIR/figures/fig1_maintenance.png, "
+                       "fig3_assembly.png and RESULTS_DIR/table1.md.")
+    q.add_argument("results", help="a sweep's results folder")
+    q.add_argument("--paper", default=None,
+                   help="the paper's paper_results.json (default: ../shared/paper/ "
+                        "from the repo root or the current folder)")
+    q.add_argument("--no-paper", action="store_true", help="do not draw the paper's values")
+    q.set_defaults(func=cmd_plot, _parser=q)
+
+
+def resolve(args):
+    """(cells, config, out, source) from the parsed arguments; ConfigError on bad input."""
+    from airec_jax import presets, sweep
+    from airec_jax.config import ConfigError
+    if (args.config is None) == (args.preset is None):
+        raise ConfigError("give either a CONFIG.toml or --preset "
+                          f"{'|'.join(presets.PRESETS)}, not both or neither")
+    if args.preset is not None:
+        source = f"preset {args.preset}"
+        raw = presets.get(args.preset, max_sims=args.max_sims, episodes=args.episodes,
+                          pgs=args.pgs, seed=args.seed)
+        default_out = os.path.join("results", args.preset)
+    else:
+        if args.pgs is not None:
+            raise ConfigError("--pgs/--no-pgs applies to presets; list the planners in "
+                              "the config instead")
+        source = args.config
+        raw = None
+        default_out = os.path.join(
+            "results", os.path.splitext(os.path.basename(args.config))[0])
+    config = sweep.load_config(args.config) if raw is None else \
+        sweep.parse_config(raw, source)
+    config = sweep.cap_config(config, args.max_sims, args.episodes, args.seed, source)
+    out = args.out or config.get("out") or default_out
+    config = dict(config, out=out)
+    cells = sweep.config_cells(config, source)
+    sweep.validate_cells(cells, source)
+    return cells, config, out, source
+
+
+def cmd_sweep(args):
+    from airec_jax.config import ConfigError
+    try:
+        cells, config, out, source = resolve(args)
+    except ConfigError as e:
+        _fail(str(e))
+    from airec_jax import sweep
+    if args.dry_run:
+        for c in cells:
+            _, status = sweep.check_cell_file(out, c)
+            print(f"{c.name:40s} episodes={c.episodes} seed={c.seed}  {status}")
+        print(f"{len(cells)} cell(s) -> {out}")
+        return 0
+    from airec_jax.runner import enable_compilation_cache
+    enable_compilation_cache()
+    try:
+        sweep.run_sweep(cells, out, config=config, progress=not args.no_progress)
+    except ConfigError as e:
+        _fail(str(e))
+    except sweep.SweepFailed as e:
+        _fail(str(e), code=1)
+    return 0
+
+
+def cmd_plot(args):
+    from airec_jax import plots
+    if not os.path.isdir(args.results):
+        _fail(f"results folder {args.results!r} not found")
+    paper = None if args.no_paper else (args.paper or plots.find_paper_results())
+    if args.paper and not os.path.isfile(args.paper):
+        _fail(f"--paper {args.paper!r} not found")
+    if paper is None and not args.no_paper:
+        print("paper_results.json not found (looked in ../shared/paper/ from the repo root "
+              "and the current folder); plotting without the paper's values")
+    written = plots.make_all(args.results, paper)
+    for path in written:
+        print(f"wrote {path}")
+    return 0

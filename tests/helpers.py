@@ -1,0 +1,32 @@
+"""Shared test utilities: batched random-policy episodes and sample statistics."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def random_policy_returns(domain, params, n, seed=0, steps=100):
+    """Discounted returns and terminal flags of the uniformly random robot policy."""
+    def episode(key):
+        k0, k1 = jax.random.split(key)
+
+        def body(c, k):
+            s, done, ret, disc = c
+            ka, ks = jax.random.split(k)
+            a = jax.random.randint(ka, (), 0, domain.num_actions)
+            s2, _, r, d = domain.step(ks, s, a, params)
+            ret = ret + jnp.where(done, 0.0, disc * r)
+            return (jnp.where(done, s, s2), done | d, ret, disc * domain.discount), None
+
+        init = (domain.init_state(k0, params), jnp.bool_(False), jnp.float32(0), jnp.float32(1))
+        (_, done, ret, _), _ = jax.lax.scan(body, init, jax.random.split(k1, steps))
+        return ret, done
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    ret, done = jax.jit(jax.vmap(episode))(keys)
+    return np.asarray(ret, np.float64), np.asarray(done)
+
+
+def within(x, target, k=4.0, extra_se=0.0):
+    x = np.asarray(x, np.float64)
+    se = np.sqrt(x.var() / len(x) + extra_se ** 2)
+    return abs(x.mean() - target) <= k * se, x.mean(), se

@@ -1,0 +1,131 @@
+"""Tree invariants, return backups, hash table, determinism and planner sanity."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
+from airec_jax.config import PlannerConfig, make_knobs
+from airec_jax.episode import batch_keys, run_batch
+
+MAINT = registry.get("maintenance").domain
+TIGER = registry.get("tiger").domain
+
+
+def run_search(domain, sims, seed=0, **cfg_kw):
+    cfg = PlannerConfig(num_simulations=sims, **cfg_kw)
+    p, knobs = domain.make_params(), make_knobs(domain)
+    bel, n = belief_lib.initial_belief(domain, cfg, jax.random.PRNGKey(seed), p)
+    f = jax.jit(lambda k: search.search(domain, cfg, knobs, p, k, bel, n,
+                                        relevance.empty_table(domain)))
+    return cfg, f(jax.random.PRNGKey(seed + 1))
+
+
+def test_hash_insert_and_lookup():
+    t = tree_lib.empty_tree(10, 3)
+    keys = [5, 77, 5 + 64, 12345, 0]
+    for k in keys:
+        child, slot = tree_lib.lookup(t, jnp.int32(k))
+        assert int(child) == tree_lib.EMPTY
+        t = tree_lib.insert(t, jnp.bool_(True), slot, jnp.int32(k))
+    for i, k in enumerate(keys):
+        assert int(tree_lib.lookup(t, jnp.int32(k))[0]) == i + 1
+    assert int(tree_lib.lookup(t, jnp.int32(999))[0]) == tree_lib.EMPTY
+    assert int(t.num_nodes) == len(keys) + 1
+
+
+@pytest.mark.parametrize("domain", [MAINT, TIGER], ids=["maintenance", "tiger"])
+@pytest.mark.parametrize("sims", [1, 2, 7, 64, 300])
+def test_tree_invariants(domain, sims):
+    cfg, out = run_search(domain, sims)
+    t = out.tree
+    assert int(t.node_visits[0]) == sims
+    assert int(t.child_visits[0].sum()) == sims
+    assert 1 <= int(t.num_nodes) <= sims + 1
+    # Every created node is reachable from exactly one hash entry.
+    used = np.asarray(t.hash_vals)[np.asarray(t.hash_keys) != tree_lib.EMPTY]
+    assert sorted(used.tolist()) == list(range(1, int(t.num_nodes)))
+    # A node's visits equal the visits of the edges below it, except for simulations that
+    # ended at the node (depth cap) -- never more.
+    nv = np.asarray(t.node_visits)
+    cv = np.asarray(t.child_visits).sum(1)
+    assert np.all(cv <= nv)
+    assert int(out.d1_valid.sum()) <= sims
+
+
+def test_first_visit_creates_no_child():
+    # Q21: with 7 actions and 7 simulations every root action is tried once: no child.
+    _, out = run_search(MAINT, 7)
+    assert int(out.tree.num_nodes) == 1
+    assert not bool(out.d1_valid.any())
+    _, out = run_search(MAINT, 7, expand_after=0)
+    assert int(out.tree.num_nodes) > 1
+
+
+def test_path_returns_match_reference():
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=20).astype(np.float32)
+    for length, tail, gamma in [(1, 3.0, 0.95), (7, -2.0, 0.95), (20, 0.0, 0.5), (5, 1.0, 1.0)]:
+        got = np.asarray(search._path_returns(jnp.asarray(r), jnp.int32(length),
+                                              jnp.float32(tail), gamma))
+        want = np.zeros(20)
+        g = tail
+        for t in reversed(range(length)):
+            g = r[t] + gamma * g
+            want[t] = g
+        np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-5)
+
+
+def _run(domain, cfg, seed, idx):
+    p = domain.make_params()
+    params = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(idx),)), p)
+    return run_batch(domain, cfg, batch_keys(seed, idx), params, make_knobs(domain))
+
+
+def test_episode_determinism_alone_and_in_batch():
+    cfg = PlannerConfig(num_simulations=16)
+    batch = _run(MAINT, cfg, 3, np.arange(100))
+    again = _run(MAINT, cfg, 3, np.arange(100))
+    alone = _run(MAINT, cfg, 3, np.array([37]))
+    for field in ("discounted_return", "actions", "observations", "rewards", "activity",
+                  "steps"):
+        a, b = np.asarray(getattr(batch, field)), np.asarray(getattr(again, field))
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a[37], np.asarray(getattr(alone, field))[0])
+    # Different seeds give different episodes.
+    other = _run(MAINT, cfg, 4, np.arange(100))
+    assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
+
+
+def test_trace_is_consistent_with_returns():
+    cfg = PlannerConfig(num_simulations=16)
+    res = _run(MAINT, cfg, 0, np.arange(8))
+    rew, steps = np.asarray(res.rewards, np.float64), np.asarray(res.steps)
+    disc = (rew * 0.95 ** np.arange(rew.shape[1])).sum(1)
+    np.testing.assert_allclose(disc, np.asarray(res.discounted_return), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(rew.sum(1), np.asarray(res.undiscounted_return), atol=1e-4)
+    for i, n in enumerate(steps):
+        acts = np.asarray(res.actions[i])
+        assert np.all(acts[:n] >= 0) and np.all(acts[n:] == -1)
+        assert np.all(np.asarray(res.activity[i])[:n] >= 0)
+
+
+def test_pgs_with_everything_off_equals_pomcp():
+    a = _run(MAINT, PlannerConfig(planner="pomcp", num_simulations=16), 0, np.arange(4))
+    b = _run(MAINT, PlannerConfig(planner="pgs", num_simulations=16, shaping=False,
+                                  pgs_rollout=False), 0, np.arange(4))
+    np.testing.assert_array_equal(np.asarray(a.actions), np.asarray(b.actions))
+    np.testing.assert_array_equal(np.asarray(a.discounted_return),
+                                  np.asarray(b.discounted_return))
+
+
+def test_tiger_listens_first_and_wins_on_average():
+    # At 1024 sims the mean-Q final action with c = reward range (110) opens after a
+    # single listen too often (return ~ 0); from 4096 sims the planner listens until
+    # confident. See the issue note.
+    cfg = PlannerConfig(num_simulations=4096)
+    res = _run(TIGER, cfg, 0, np.arange(200))
+    acts = np.asarray(res.actions)
+    assert np.all(acts[:, 0] == 0), "the first action must be listen"
+    ret = np.asarray(res.discounted_return, np.float64)
+    assert ret.mean() > 0, (ret.mean(), ret.std() / np.sqrt(len(ret)))

@@ -1,0 +1,333 @@
+"""Sweeps: kill-safe resume, corrupt-cell detection, strict config validation, the CSV.
+
+The subprocess tests run real tiger cells (POMCP, 8 episodes, a few budgets) through
+``python3 -m airec_jax.cli sweep``; with the compilation cache warm each takes ~1-2 s.
+"""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from airec_jax import presets, sweep
+from airec_jax.config import ConfigError
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TIGER_SIMS = [16, 32, 64, 128]
+EPISODES = 8
+TIGER_TOML = f"""
+seed = 0
+episodes = {EPISODES}
+[[problem]]
+domain = "tiger"
+planners = ["pomcp"]
+sims = {TIGER_SIMS}
+"""
+NAMES = [f"tiger-default-pomcp-{s}" for s in TIGER_SIMS]
+
+
+def sweep_cmd(config, out, *extra):
+    return [sys.executable, "-m", "airec_jax.cli", "sweep", str(config), "--out", str(out),
+            "--no-progress", *extra]
+
+
+def run_sweep_proc(config, out, *extra, timeout=300):
+    return subprocess.run(sweep_cmd(config, out, *extra), cwd=REPO, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def cell_files(out):
+    d = os.path.join(out, "cells")
+    if not os.path.isdir(d):
+        return {}
+    return {f[:-5]: os.path.join(d, f) for f in os.listdir(d)
+            if f.endswith(".json") and not f.startswith(".")}
+
+
+def snapshot(out):
+    """{cell name: (mtime_ns, bytes)} of the finished cell files."""
+    snap = {}
+    for name, path in cell_files(out).items():
+        with open(path, "rb") as f:
+            snap[name] = (os.stat(path).st_mtime_ns, f.read())
+    return snap
+
+
+@pytest.fixture(scope="module")
+def killed_and_resumed(tmp_path_factory):
+    """Start a tiger sweep, SIGKILL it once two cells are finished, then restart it."""
+    tmp = tmp_path_factory.mktemp("sweep")
+    config = tmp / "tiger.toml"
+    config.write_text(TIGER_TOML)
+    out = tmp / "out"
+    log = open(tmp / "first.log", "w")
+    proc = subprocess.Popen(sweep_cmd(config, out), cwd=REPO, stdout=log,
+                            stderr=subprocess.STDOUT)
+    deadline = time.time() + 240
+    try:
+        while len(cell_files(out)) < 2:
+            assert proc.poll() is None, "the sweep ended before it could be killed: " + \
+                (tmp / "first.log").read_text()
+            assert time.time() < deadline, "no two cells finished within 240 s"
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+        log.close()
+    assert proc.returncode == -signal.SIGKILL
+    before = snapshot(out)
+    assert 2 <= len(before) < len(TIGER_SIMS), \
+        f"killed too late to test resuming: {sorted(before)}"
+    restart = run_sweep_proc(config, out)
+    return dict(tmp=tmp, config=config, out=out, before=before, restart=restart)
+
+
+# ---- (a) SIGKILL mid-sweep, then resume ----------------------------------------------------
+def test_kill_loses_no_finished_cell_and_resume_skips_them(killed_and_resumed):
+    r = killed_and_resumed
+    before, restart, out = r["before"], r["restart"], r["out"]
+    assert restart.returncode == 0, restart.stderr
+    # every cell file that existed at the kill was complete
+    for name, (_, data) in before.items():
+        rec = json.loads(data)
+        assert rec["cell_name"] == name and rec["episodes"] == EPISODES
+    # the restart said which cells it skipped and left them alone
+    skip_lines = [ln for ln in restart.stdout.splitlines() if ln.startswith("skip ")]
+    assert len(skip_lines) == 1, restart.stdout
+    for name in before:
+        assert name in skip_lines[0]
+    after = snapshot(out)
+    for name, (mtime, data) in before.items():
+        assert after[name] == (mtime, data), f"{name} was recomputed or rewritten"
+    # ... and finished the rest, and nothing else
+    assert sorted(after) == sorted(NAMES)
+    done_lines = [ln.split()[1].rstrip(":") for ln in restart.stdout.splitlines()
+                  if ln.startswith("done ")]
+    assert sorted(done_lines) == sorted(set(NAMES) - set(before))
+    assert not [f for f in os.listdir(os.path.join(out, "cells")) if f.startswith(".tmp-")]
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["cells"] == NAMES and prov["config"]["seed"] == 0
+    assert len(prov["previous_runs"]) == 1          # the killed run is kept
+    assert "sweep" in prov["command"]
+
+
+def test_rerun_of_finished_sweep_does_nothing(killed_and_resumed):
+    r = killed_and_resumed
+    before = snapshot(r["out"])
+    res = run_sweep_proc(r["config"], r["out"], "--dry-run")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count(" done") == len(NAMES)
+    assert snapshot(r["out"]) == before
+
+
+# ---- (b) a truncated cell file is detected and recomputed ----------------------------------
+def test_truncated_cell_is_detected_and_recomputed(killed_and_resumed, tmp_path):
+    src = killed_and_resumed["out"]
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
+    victim = os.path.join(out, "cells", NAMES[1] + ".json")
+    with open(victim, "rb") as f:
+        good = json.loads(f.read())
+    with open(victim, "r+b") as f:
+        f.truncate(os.path.getsize(victim) // 2)
+    before = snapshot(out)
+    res = run_sweep_proc(killed_and_resumed["config"], out)
+    assert res.returncode == 0, res.stderr
+    assert f"redo {NAMES[1]}: cell file truncated or corrupt JSON" in res.stdout, res.stdout
+    after = snapshot(out)
+    for name in NAMES:
+        if name != NAMES[1]:
+            assert after[name] == before[name], f"{name} should have been skipped"
+    rec = json.loads(after[NAMES[1]][1])
+    assert rec["cell_hash"] == good["cell_hash"]
+    assert rec["episode_returns"] == good["episode_returns"]   # same seed, same episodes
+
+
+# ---- (c) invalid configs fail before any work ----------------------------------------------
+BAD_CONFIGS = {
+    "unknown_key": (TIGER_TOML + "budget = 3\n", ["'budget'", "allowed:", "episodes"]),
+    "unknown_problem_key": (TIGER_TOML + "simulations = [1]\n",
+                            ["'simulations'", "allowed:", "planners"]),
+    "bad_budget": (TIGER_TOML.replace("[16, 32, 64, 128]", "[16, -4]"),
+                   ["sims", "positive integer", "-4"]),
+    "float_budget": (TIGER_TOML.replace("[16, 32, 64, 128]", "[16, 32.0]"),
+                     ["sims", "positive integer", "32.0"]),
+    "unknown_domain": (TIGER_TOML.replace('"tiger"', '"tigre"'),
+                       ["domain", "'tigre'", "allowed:", "maintenance"]),
+    "unknown_planner": (TIGER_TOML.replace('["pomcp"]', '["pomcp", "ucb"]'),
+                        ["planners", "'ucb'", "pomcp, pgs, rage"]),
+    "empty_grid": ("seed = 0\nepisodes = 8\n", ["empty grid"]),
+}
+
+
+@pytest.mark.parametrize("case", ["unknown_key", "bad_budget", "unknown_domain"])
+def test_invalid_config_cli_fails_before_work(case, tmp_path):
+    text, words = BAD_CONFIGS[case]
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    out = tmp_path / "out"
+    res = run_sweep_proc(config, out, timeout=120)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("airec: error:")
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists(), "the sweep created its results folder before failing"
+    assert "done" not in res.stdout
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CONFIGS))
+def test_invalid_config_messages(case, tmp_path):
+    text, words = BAD_CONFIGS[case]
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        sweep.config_cells(sweep.load_config(str(config)))
+    msg = str(e.value)
+    assert "\n" not in msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+@pytest.mark.parametrize("raw, words", [
+    ({"episodes": 0, "problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": [4]}]},
+     ["episodes", "positive integer"]),
+    ({"seed": -1, "problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": [4]}]},
+     ["seed", "non-negative"]),
+    ({"problem": [{"domain": "tiger", "planners": [], "sims": [4]}]},
+     ["empty grid", "planners"]),
+    ({"problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": []}]},
+     ["empty grid", "sims"]),
+    ({"problem": [{"domain": "maintenance", "settings": ["mid"], "planners": ["rage"],
+                   "sims": [4]}]}, ["'mid'", "low, medium, high"]),
+    ({"problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": [4],
+                   "options": {"alpah": 1.0}}]}, ["'alpah'", "alpha", "tau"]),
+    ({"problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": [4],
+                   "options": {"alpha": "big"}}]}, ["alpha", "finite number"]),
+    ({"problem": [{"domain": "tiger", "planners": ["pomcp"], "sims": [True]}]},
+     ["sims", "positive integer"]),
+])
+def test_parse_config_rejects(raw, words):
+    with pytest.raises(ConfigError) as e:
+        sweep.config_cells(sweep.parse_config(raw, "t"))
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+
+
+def test_validate_cells_catches_planner_domain_mismatch():
+    cfg = sweep.parse_config({"problem": [{"domain": "tiger", "planners": ["rage"],
+                                           "sims": [8]}]}, "t")
+    with pytest.raises(ConfigError, match="tiger-default-rage-8"):
+        sweep.validate_cells(sweep.config_cells(cfg, "t"), "t")
+
+
+# ---- (d) the collected CSV matches the cell files ------------------------------------------
+def test_summary_csv_matches_cell_files(killed_and_resumed):
+    out = killed_and_resumed["out"]
+    rows = sweep.read_summary_csv(os.path.join(out, "summary.csv"))
+    with open(os.path.join(out, "summary.csv")) as f:
+        header = f.readline().strip().split(",")
+    assert tuple(header) == sweep.CSV_COLUMNS
+    files = cell_files(out)
+    assert len(rows) == len(files) == len(NAMES)
+    for row in rows:
+        name = f"{row['domain']}-{row['setting']}-{row['planner']}-{row['sims']}"
+        with open(files[name]) as f:
+            rec = json.load(f)
+        for k in sweep.CSV_COLUMNS:
+            assert row[k] == rec[k], (name, k, row[k], rec[k])
+        assert row["seed"] == 0 and row["episodes"] == EPISODES
+
+
+# ---- in-process: executors, ordering, stale cells, the lock, presets -----------------------
+def fake_summary(cell, value=1.0):
+    s = {k: 0.0 for k in sweep.CSV_COLUMNS}
+    s.update(domain=cell.domain, setting=cell.setting, planner=cell.planner, sims=cell.sims,
+             episodes=cell.episodes, seed=cell.seed, discounted_return_mean=value,
+             belief_empty_episodes=0, git_commit="g", jax_version="j", device="d")
+    return s
+
+
+def test_pluggable_executors_and_stale_cells(tmp_path, capsys):
+    cfg = sweep.parse_config({"episodes": 3, "problem": [
+        {"domain": "tiger", "planners": ["pomcp"], "sims": [64, 8, 16]}]}, "t")
+    cells = sweep.config_cells(cfg)
+    assert [c.sims for c in cells] == [8, 16, 64]                   # cheap first
+    calls = []
+
+    def executor(cell):
+        calls.append(cell.name)
+        if cell.sims == 16:
+            raise RuntimeError("boom")
+        return fake_summary(cell)
+
+    out = str(tmp_path)
+    with pytest.raises(sweep.SweepFailed, match="tiger-default-pomcp-16"):
+        sweep.run_sweep(cells, out, executor=executor, config=cfg, progress=False)
+    assert calls == ["tiger-default-pomcp-8", "tiger-default-pomcp-16",
+                     "tiger-default-pomcp-64"]                      # a failure goes on
+    assert sorted(cell_files(out)) == ["tiger-default-pomcp-64", "tiger-default-pomcp-8"]
+
+    class Imap:                                   # the parallel-executor protocol
+        def __init__(self):
+            self.seen = []
+
+        def imap(self, todo):
+            self.seen = [c.name for c in todo]
+            for c in reversed(todo):
+                yield c, fake_summary(c, 2.0)
+
+    ex = Imap()
+    res = sweep.run_sweep(cells, out, executor=ex, config=cfg, progress=False)
+    assert ex.seen == ["tiger-default-pomcp-16"]                    # only the missing one
+    assert res["tiger-default-pomcp-16"]["discounted_return_mean"] == 2.0
+
+    # a different episode count makes every cell stale: all redone, and said so
+    cfg2 = sweep.cap_config(cfg, episodes=4)
+    cells2 = sweep.config_cells(cfg2)
+    capsys.readouterr()
+    ex2 = Imap()
+    sweep.run_sweep(cells2, out, executor=ex2, config=cfg2, progress=False)
+    assert sorted(ex2.seen) == sorted(c.name for c in cells2)
+    assert capsys.readouterr().out.count("made with a different config") == 3
+    rows = sweep.read_summary_csv(os.path.join(out, "summary.csv"))
+    assert [r["episodes"] for r in rows] == [4, 4, 4]
+
+
+def test_second_sweep_on_same_folder_is_refused(tmp_path):
+    cfg = sweep.parse_config({"problem": [{"domain": "tiger", "planners": ["pomcp"],
+                                           "sims": [8]}]}, "t")
+    with sweep._sweep_lock(str(tmp_path)):
+        with pytest.raises(ConfigError, match="another sweep"):
+            sweep.run_sweep(sweep.config_cells(cfg), str(tmp_path),
+                            executor=fake_summary, progress=False)
+
+
+def test_presets():
+    p = sweep.config_cells(sweep.parse_config(presets.get("paper"), "paper"))
+    m = {c.sims for c in p if c.domain == "maintenance"}
+    a = {c.sims for c in p if c.domain == "assembly"}
+    assert sorted(m) == [2 ** k for k in range(5, 18)]
+    assert sorted(a) == [2 ** k for k in range(8, 18)]
+    assert {c.planner for c in p} == {"pomcp", "rage", "pgs"}
+    assert {c.setting for c in p if c.domain == "maintenance"} == {"low", "medium", "high"}
+    assert {c.episodes for c in p} == {100} and {c.seed for c in p} == {0}
+    q = sweep.config_cells(sweep.parse_config(presets.get("quick"), "quick"))
+    assert max(c.sims for c in q if c.domain == "maintenance") == 256
+    assert {c.sims for c in q if c.domain == "assembly"} == {256, 512}
+    assert {c.planner for c in q} == {"pomcp", "rage"}
+    q2 = presets.get("quick", max_sims=1024, pgs=True)
+    assert q2["problem"][1]["sims"] == [256, 512, 1024]
+    assert "pgs" in q2["problem"][0]["planners"]
+    s = sweep.config_cells(sweep.parse_config(presets.get("smoke"), "smoke"))
+    assert len(s) <= 8 and {c.episodes for c in s} == {8}
+    with pytest.raises(ConfigError, match="allowed: paper, quick, smoke"):
+        presets.get("full")
+    for name in ("paper", "quick", "smoke"):                        # configs/ mirror presets
+        path = os.path.join(REPO, "configs", f"{name}.toml")
+        assert sweep.load_config(path) == sweep.parse_config(presets.get(name), name)
