@@ -40,12 +40,12 @@ def tree_particles(cfg, out, action, obs, state_size):
     return _append(buf, jnp.int32(0), cfg.particles, out.d1_state, match)
 
 
-def rejection_particles(domain, cfg, key, belief, count, action, obs, params):
+def rejection_particles(domain, cfg, key, belief, count, action, obs, params, enabled=True):
     """Propagate old particles with the real action and keep observation matches."""
     P, C = cfg.particles, cfg.belief_capacity
 
     def cond(c):
-        return (c[1] < P) & (c[2] < cfg.rejection_rounds)
+        return enabled & (c[1] < P) & (c[2] < cfg.rejection_rounds)
 
     def body(c):
         buf, n, r = c
@@ -61,7 +61,8 @@ def rejection_particles(domain, cfg, key, belief, count, action, obs, params):
     return buf, n
 
 
-def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, obs, params):
+def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, obs, params,
+                   enabled=True):
     """Top up with up to K local-move particles (attempts in rounds, first accepted
     attempts kept in attempt order, at most transform_attempts * K attempts)."""
     K = cfg.num_transforms
@@ -70,7 +71,7 @@ def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, 
     limit = count + K
 
     def cond(c):
-        return (c[1] < limit) & (c[2] < max_rounds)
+        return enabled & (c[1] < limit) & (c[2] < max_rounds)
 
     def body(c):
         buf, n, r = c
@@ -88,13 +89,16 @@ def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, 
     return buf, n
 
 
-def update(domain, cfg, key, old_belief, old_count, search_out, action, obs, params):
-    """The next belief after the real step (action, obs): (int32[C, S], count)."""
+def update(domain, cfg, key, old_belief, old_count, search_out, action, obs, params,
+           enabled=True):
+    """The next belief after the real step (action, obs): (int32[C, S], count).
+
+    ``enabled=False`` (a finished episode in a batch) skips the attempt loops."""
     k_rej, k_tr = jax.random.split(key)
     if cfg.belief_update == "tree":
         buf, n = tree_particles(cfg, search_out, action, obs, domain.state_size)
     else:
         buf, n = rejection_particles(domain, cfg, k_rej, old_belief, old_count, action, obs,
-                                     params)
+                                     params, enabled)
     return add_transforms(domain, cfg, k_tr, old_belief, old_count, buf, n, action, obs,
-                          params)
+                          params, enabled)

@@ -26,6 +26,7 @@ PLANNER_LABELS = {"pomcp": "POMCP", "rage": "RAGE", "pgs": "PGS"}
 PLANNER_COLOURS = {"rage": "tab:red", "pomcp": "tab:blue", "pgs": "tab:green"}
 PLANNER_MARKERS = {"rage": "^", "pomcp": "s", "pgs": "D"}
 PAPER_TABLE_SIMS = 131072
+DODGE = 0.07          # octaves between our curves at the same budget
 
 
 # ---- data -------------------------------------------------------------------------------
@@ -122,10 +123,13 @@ def _setup_axis(ax, xs):
     ax.grid(True, which="major", alpha=0.3)
 
 
-def _draw_ours(ax, pts, colour, marker, label):
+def _draw_ours(ax, pts, colour, marker, label, dodge=0.0):
+    """Our curve; ``dodge`` shifts it sideways by that many octaves so that the error
+    bars of curves at the same budgets do not hide each other."""
     if not pts:
         return None
     xs, ys, es = zip(*pts)
+    xs = [x * 2.0 ** dodge for x in xs]
     return ax.errorbar(xs, ys, yerr=es, color=colour, marker=marker, markersize=5,
                        linewidth=1.6, capsize=3, label=label, zorder=3)
 
@@ -184,7 +188,8 @@ def plot_maintenance(data: dict, paper: Optional[dict], path: str, meta: str = "
             c = LEVEL_COLOURS[level]
             if _draw_paper(ax, ref, c):
                 have_paper = drew = True
-            if _draw_ours(ax, ours, c, LEVEL_MARKERS[level], level.capitalize()):
+            if _draw_ours(ax, ours, c, LEVEL_MARKERS[level], level.capitalize(),
+                          DODGE * (LEVELS.index(level) - 1)):
                 have_ours = drew = drew_ours = True
         _setup_axis(ax, all_xs)
         ax.set_title(f"({'abc'[i]}) {PLANNER_LABELS[planner]}")
@@ -224,7 +229,8 @@ def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") 
             c = PLANNER_COLOURS[planner]
             if _draw_paper(ax, ref, c):
                 have_paper = drew = True
-            if _draw_ours(ax, ours, c, PLANNER_MARKERS[planner], PLANNER_LABELS[planner]):
+            if _draw_ours(ax, ours, c, PLANNER_MARKERS[planner], PLANNER_LABELS[planner],
+                          DODGE * (PLANNER_ORDER.index(planner) - 1)):
                 have_ours = drew = True
                 drew_ours = True
             if (ours or ref) and planner not in planners_seen:

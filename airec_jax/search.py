@@ -50,7 +50,7 @@ def simulate_step(domain, cfg, knobs, params, key, state, action):
     return nxt, obs, reward, done
 
 
-def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap):
+def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap, g):
     """Walk down the tree from the root; returns the path and where the rollout starts."""
     A, O, S = domain.num_actions, domain.num_obs, domain.state_size
     D = depth_cap
@@ -58,6 +58,7 @@ def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap):
         node=jnp.int32(ROOT), state=state, depth=jnp.int32(0), stop=jnp.bool_(False),
         term=jnp.bool_(False),
         path_node=jnp.zeros((D,), jnp.int32), path_action=jnp.zeros((D,), jnp.int32),
+        path_prefix=jnp.zeros((D,), jnp.float32), acc=jnp.float32(0.0),
         path_reward=jnp.zeros((D,), jnp.float32),
         create=jnp.bool_(False), slot=jnp.int32(0), key=jnp.int32(0),
         d1_state=jnp.zeros((S,), jnp.int32), d1_action=jnp.int32(0), d1_obs=jnp.int32(0),
@@ -82,6 +83,7 @@ def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap):
             stop=term | (nxt == EMPTY) | (new_depth >= D),
             path_node=c["path_node"].at[depth].set(node),
             path_action=c["path_action"].at[depth].set(a),
+            path_prefix=c["path_prefix"].at[depth].set(c["acc"]), acc=c["acc"] + g[depth] * r,
             path_reward=c["path_reward"].at[depth].set(r),
             create=c["create"] | create,
             slot=jnp.where(create, slot, c["slot"]), key=jnp.where(create, ekey, c["key"]),
@@ -113,19 +115,35 @@ def rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
     return jax.lax.while_loop(cond, body, init)[3]
 
 
-def _path_returns(rewards, length, tail, gamma):
-    """G_t = r_t + gamma G_{t+1} for t < length, G_length = tail. float32[D]."""
+def power_table(gamma, depth_cap):
+    """float32[D + 1]: 1, gamma, gamma^2, ... (shared by both search implementations so
+    their returns are bit-identical)."""
+    steps = jnp.full((depth_cap,), gamma, jnp.float32)
+    return jnp.cumprod(jnp.concatenate([jnp.ones((1,), jnp.float32), steps]))
+
+
+def path_returns(prefix, acc, length, tail, g):
+    """G_t = r_t + gamma G_{t+1} for t < length, G_length = tail, from the discounted
+    prefix sums prefix_t = sum_{k<t} g_k r_k (acc = prefix_length) kept during the descent:
+    G_t = (acc + g_length tail - prefix_t) / g_t. O(D) and elementwise. float32[D].
+
+    The subtraction amplifies rounding by at most 1/g_D: the depth cap keeps
+    gamma^D >= 0.01, so errors stay ~1e-5 of the return scale. For small discounts (IRE's
+    gamma_f = 0.5) use :func:`discounted_suffix`."""
+    D = prefix.shape[0]
+    t = jnp.arange(D)
+    total = acc + g[length] * tail
+    return jnp.where(t < length, (total - prefix) / g[:D], 0.0)
+
+
+def discounted_suffix(rewards, length, g):
+    """F_t = sum_{t <= k < length} gamma^(k-t) r_k, computed stably (a reverse scan of the
+    discounted rewards, no cancellation), for any gamma in (0, 1]. float32[D]."""
     D = rewards.shape[0]
     t = jnp.arange(D)
-    valid = t < length
-    # Suffix sums of gamma^k r_k divided by gamma^t: O(D) and vectorised. The floor keeps
-    # the division finite where gamma^t underflows (gamma_f**t past ~100 steps), where the
-    # contribution is negligible anyway.
-    powers = jnp.maximum(jnp.asarray(gamma, jnp.float32) ** t.astype(jnp.float32), 1e-30)
-    w = jnp.where(valid, rewards * powers, 0.0)
-    suffix = jnp.cumsum(w[::-1])[::-1]
-    tail_w = tail * jnp.asarray(gamma, jnp.float32) ** length.astype(jnp.float32)
-    return jnp.where(valid, (suffix + tail_w) / powers, 0.0)
+    w = jnp.where(t < length, rewards * g[:D], 0.0)
+    suffix = jax.lax.associative_scan(jnp.add, w, reverse=True)
+    return jnp.where(t < length, suffix / g[:D], 0.0)
 
 
 def search(domain, cfg, knobs, params, key, belief, count, table):
@@ -140,17 +158,19 @@ def search(domain, cfg, knobs, params, key, belief, count, table):
     capacity = N + 1
     tree_lib.check_key_space(capacity, A, domain.num_obs)
     entry_of = jnp.asarray(relevance.entry_of_action(domain)) if cfg.use_ire else None
+    g = power_table(domain.discount, D)
+    gf = power_table(knobs["gamma_f"], D)
 
     def one_sim(i, carry):
         tree, d1_action, d1_obs, d1_state, d1_valid, table = carry
         sim_key = jax.random.fold_in(key, i)
         k_part, k_sim = jax.random.split(sim_key)
         idx = jax.random.randint(k_part, (), 0, count)
-        c = _descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D)
+        c = _descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D, g)
         tail = jnp.where(c["term"], 0.0,
                          rollout(domain, cfg, knobs, params, k_sim, c["state"], c["depth"], D))
         length = c["depth"]
-        G = _path_returns(c["path_reward"], length, tail, domain.discount)
+        G = path_returns(c["path_prefix"], c["acc"], length, tail, g)
         valid = jnp.arange(D) < length
         rows = jnp.where(valid, c["path_node"], capacity)    # out of range -> dropped
         tree = tree.replace(
@@ -162,7 +182,7 @@ def search(domain, cfg, knobs, params, key, belief, count, table):
         if cfg.use_ire:
             # F_t = r_t + gamma_f F_{t+1} over tree steps; rollouts contribute nothing;
             # a terminal tree step passes its reward up but updates no entry.
-            F = _path_returns(c["path_reward"], length, 0.0, knobs["gamma_f"])
+            F = discounted_suffix(c["path_reward"], length, gf)
             last = jnp.arange(D) == length - 1
             upd = valid & ~(last & c["term"])
             e = jnp.where(upd, entry_of[c["path_action"]], -1)

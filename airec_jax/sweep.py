@@ -578,6 +578,35 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     return results
 
 
+def prepare(config, max_sims: Optional[int] = None, episodes: Optional[int] = None,
+            seed: Optional[int] = None, source: Optional[str] = None):
+    """(cells, normalised config) from a TOML path or a raw config dict, fully validated."""
+    if isinstance(config, (str, os.PathLike)):
+        source = source or str(config)
+        cfg = load_config(str(config))
+    else:
+        source = source or "config"
+        cfg = parse_config(config, source)
+    cfg = cap_config(cfg, max_sims, episodes, seed, source)
+    cells = config_cells(cfg, source)
+    validate_cells(cells, source)
+    return cells, cfg
+
+
+def run_config(config, out: Optional[str] = None, executor=None, progress: bool = True,
+               **overrides) -> dict:
+    """Programmatic ``airec sweep``: validate ``config`` (path or dict, e.g.
+    ``presets.get("quick")``), then :func:`run_sweep` into ``out`` (default: its ``out``)."""
+    from airec_jax.runner import enable_compilation_cache
+    enable_compilation_cache()
+    cells, cfg = prepare(config, **overrides)
+    out = out or cfg.get("out")
+    if not out:
+        raise ConfigError("no results folder: pass out=... or set 'out' in the config")
+    cfg = dict(cfg, out=out)
+    return run_sweep(cells, out, executor=executor, config=cfg, progress=progress)
+
+
 def _sequential(executor, cells):
     for c in cells:
         try:

@@ -37,7 +37,7 @@ def add_commands(sub, positive_int):
                        description="Run a grid of (domain, setting, planner, sims) cells, "
                        "one JSON file per finished cell; rerunning resumes.")
     p.add_argument("config", nargs="?", default=None, help="sweep config (TOML)")
-    p.add_argument("--preset", default=None, choices=None,
+    p.add_argument("--preset", default=None,
                    help=f"a named sweep instead of a config: {', '.join(PRESETS)}")
     p.add_argument("--out", default=None,
                    help="results folder (default: the config's 'out', or results/<name>)")
@@ -85,18 +85,17 @@ def resolve(args):
         raw = None
         default_out = os.path.join(
             "results", os.path.splitext(os.path.basename(args.config))[0])
-    config = sweep.load_config(args.config) if raw is None else \
-        sweep.parse_config(raw, source)
-    config = sweep.cap_config(config, args.max_sims, args.episodes, args.seed, source)
+    cells, config = sweep.prepare(args.config if raw is None else raw, args.max_sims,
+                                  args.episodes, args.seed, source)
     out = args.out or config.get("out") or default_out
     config = dict(config, out=out)
-    cells = sweep.config_cells(config, source)
-    sweep.validate_cells(cells, source)
     return cells, config, out, source
 
 
 def cmd_sweep(args):
     from airec_jax.config import ConfigError
+    from airec_jax.runner import enable_compilation_cache
+    enable_compilation_cache()          # before anything touches jax
     try:
         cells, config, out, source = resolve(args)
     except ConfigError as e:
@@ -108,14 +107,16 @@ def cmd_sweep(args):
             print(f"{c.name:40s} episodes={c.episodes} seed={c.seed}  {status}")
         print(f"{len(cells)} cell(s) -> {out}")
         return 0
-    from airec_jax.runner import enable_compilation_cache
-    enable_compilation_cache()
     try:
         sweep.run_sweep(cells, out, config=config, progress=not args.no_progress)
     except ConfigError as e:
         _fail(str(e))
     except sweep.SweepFailed as e:
         _fail(str(e), code=1)
+    except KeyboardInterrupt:
+        sys.stderr.write("airec: interrupted; finished cells are kept, rerun the same "
+                         "command to resume\n")
+        raise SystemExit(130)
     return 0
 
 

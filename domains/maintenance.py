@@ -8,7 +8,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain, coin, noisy_field_obs, randint_from
+from airec_jax.domain import Domain, coin, randint_from
 
 # Worker activity, pose, outcome.
 NONE, INSPECT, SCREW, REPLACE, DONE = 0, 1, 2, 3, 4
@@ -29,6 +29,17 @@ PERCEIVE = 0
 BRING_OBS = 2    # every bring returns index 2 = <NONE, BOARD, NONE> (quirk Q1)
 
 EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
+
+
+def _noisy_fields(u, fields, sizes, accuracy):
+    """DOMAINS.md A4 noise from 3 uniforms: w.p. accuracy exact, else one field (uniform)
+    replaced by a uniform value over its whole range."""
+    sizes_a = jnp.asarray(sizes, jnp.int32)
+    which = randint_from(u[1], 3)
+    size = jnp.sum(jnp.where(jnp.arange(3) == which, sizes_a, 0))
+    value = randint_from(u[2], size)
+    replaced = jnp.where(jnp.arange(3) == which, value, fields)
+    return jnp.where(u[0] >= accuracy, replaced, fields)
 
 
 def obs_index(act, pose, out):
@@ -61,23 +72,42 @@ class Maintenance(Domain):
         s = s.at[OK0:OK0 + 2].set(ok)
         return s.at[ACTIVE0:ACTIVE0 + NUM_TOOLS].set(1)
 
+    # The hot path works on unpacked fields and packs once per step: per-field
+    # ``.at[].set`` on the packed vector made a tick ~3x slower under vmap.
+    @staticmethod
+    def unpack(s):
+        return dict(act=s[ACT], pose=s[POSE], out=s[OUT], ok0=s[OK0], ok1=s[OK0 + 1],
+                    insp0=s[INSP0], insp1=s[INSP0 + 1],
+                    present=s[PRESENT0:PRESENT0 + NUM_TOOLS],
+                    needed=s[NEEDED0:NEEDED0 + NUM_TOOLS],
+                    active=s[ACTIVE0:ACTIVE0 + NUM_TOOLS])
+
+    @staticmethod
+    def pack(f):
+        head = jnp.stack([f["act"], f["pose"], f["out"], f["ok0"], f["ok1"], f["insp0"],
+                          f["insp1"]]).astype(jnp.int32)
+        return jnp.concatenate([head, f["present"], f["needed"], f["active"]]).astype(jnp.int32)
+
     def worker_tick(self, u, s, params):
+        """One worker tick on a packed state (see ``_tick``). Returns (state', terminal)."""
+        f, done = self._tick(u, self.unpack(s), params)
+        return self.pack(f), done
+
+    def _tick(self, u, f, params):
         """One worker tick (DOMAINS.md A2): transition, outcome, needed bookkeeping.
 
-        u: float32[2] uniforms. Returns (state', terminal)."""
+        u: float32[2] uniforms; f: unpacked fields. Returns (fields', terminal)."""
         e = params["expertise"]
-        act, pose, out = s[ACT], s[POSE], s[OUT]
-        ok0, ok1 = s[OK0] == 1, s[OK0 + 1] == 1
-        complete = ok0 & (s[INSP0] == 1) & ok1 & (s[INSP0 + 1] == 1)
+        act, pose, out = f["act"], f["pose"], f["out"]
+        ok0, ok1 = f["ok0"] == 1, f["ok1"] == 1
+        complete = ok0 & (f["insp0"] == 1) & ok1 & (f["insp1"] == 1)
 
         # Stage (i): transition, tested on the state before it.
         c_insp = (act == INSPECT) & (pose == COMPARTMENT)
         b_insp = (act == INSPECT) & (pose == BOARD)
-        new_act = act
-        new_pose = pose
-        new_act = jnp.where(act == NONE, INSPECT, new_act)
+        new_act = jnp.where(act == NONE, INSPECT, act)
         new_pose = jnp.where(act == NONE, jnp.where(coin(u[0], 0.5), BOARD, COMPARTMENT),
-                             new_pose)
+                             pose)
         new_act = jnp.where(c_insp & (out == OK) & coin(u[0], e), NONE, new_act)
         new_act = jnp.where(c_insp & (out == NOT_OK) & coin(u[0], e), SCREW, new_act)
         new_act = jnp.where((act == SCREW) & (pose == COMPARTMENT), INSPECT, new_act)
@@ -88,91 +118,97 @@ class Maintenance(Domain):
         new_pose = jnp.where(complete, pose, new_pose)
 
         # Stage (ii): outcome of the new activity.
-        present = s[PRESENT0:PRESENT0 + NUM_TOOLS] == 1
-        n_out = jnp.int32(OUT_NONE)
-        ok = s[OK0:OK0 + 2]
-        insp = s[INSP0:INSP0 + 2]
+        present = f["present"] == 1
         in_c = (new_act == INSPECT) & (new_pose == COMPARTMENT)
-        insp = insp.at[1].set(jnp.where(in_c, 1, insp[1]))
-        n_out = jnp.where(in_c, jnp.where(ok1, OK, NOT_OK), n_out)
         sc = (new_act == SCREW) & (new_pose == COMPARTMENT)
         screw_ok = sc & present[0] & coin(u[1], e)
-        n_out = jnp.where(screw_ok, OK, n_out)
-        ok = ok.at[1].set(jnp.where(screw_ok, 1, ok[1]))
-        n_out = jnp.where(sc & ~present[0], FAIL, n_out)
         in_b = (new_act == INSPECT) & (new_pose == BOARD)
-        insp = insp.at[0].set(jnp.where(in_b & present[1], 1, insp[0]))
-        n_out = jnp.where(in_b, jnp.where(present[1], jnp.where(ok0, OK, NOT_OK), FAIL), n_out)
         rp = (new_act == REPLACE) & (new_pose == BOARD)
+        n_out = jnp.int32(OUT_NONE)
+        n_out = jnp.where(in_c, jnp.where(ok1, OK, NOT_OK), n_out)
+        n_out = jnp.where(screw_ok, OK, n_out)
+        n_out = jnp.where(sc & ~present[0], FAIL, n_out)
+        n_out = jnp.where(in_b, jnp.where(present[1], jnp.where(ok0, OK, NOT_OK), FAIL), n_out)
         n_out = jnp.where(rp, jnp.where(present[2], OK, FAIL), n_out)
-        ok = ok.at[0].set(jnp.where(rp & present[2], 1, ok[0]))
 
         # Stage (iii): sticky "needed" flag for the tool the new activity requires.
         req = jnp.where(new_act == SCREW, 0,
                         jnp.where(in_b, 1, jnp.where(new_act == REPLACE, 2, -1)))
-        needed = s[NEEDED0:NEEDED0 + NUM_TOOLS]
         newly = (jnp.arange(NUM_TOOLS) == req) & ~present
-        needed = jnp.where(newly, 1, needed)
+        return dict(
+            act=new_act, pose=new_pose, out=n_out,
+            ok0=jnp.where(rp & present[2], 1, f["ok0"]),
+            ok1=jnp.where(screw_ok, 1, f["ok1"]),
+            insp0=jnp.where(in_b & present[1], 1, f["insp0"]),
+            insp1=jnp.where(in_c, 1, f["insp1"]),
+            present=f["present"], needed=jnp.where(newly, 1, f["needed"]),
+            active=f["active"]), complete
 
-        s = s.at[ACT].set(new_act).at[POSE].set(new_pose).at[OUT].set(n_out)
-        s = s.at[OK0:OK0 + 2].set(ok).at[INSP0:INSP0 + 2].set(insp)
-        s = s.at[NEEDED0:NEEDED0 + NUM_TOOLS].set(needed)
-        return s, complete
+    @staticmethod
+    def _missing(f):
+        return jnp.sum((f["needed"] == 1) & (f["present"] == 0)).astype(jnp.float32)
 
-    def _missing(self, s):
-        needed = s[NEEDED0:NEEDED0 + NUM_TOOLS] == 1
-        present = s[PRESENT0:PRESENT0 + NUM_TOOLS] == 1
-        return jnp.sum(needed & ~present).astype(jnp.float32)
-
-    def _perceive(self, key, s, params):
-        fields = noisy_field_obs(key, s[ACT:OUT + 1], (5, 2, 4), params["accuracy"])
+    def _perceive(self, u3, f, params):
+        """Noisy reading of the triple from 3 uniforms: (obs index, perceived outcome)."""
+        fields = _noisy_fields(u3, jnp.stack([f["act"], f["pose"], f["out"]]), (5, 2, 4),
+                               params["accuracy"])
         return obs_index(fields[0], fields[1], fields[2]), fields[2]
 
+    STEP_UNIFORMS = 2 * (MAX_TRAVEL + 1) + 3
+
     def step(self, key, state, action, params):
-        k_tick, k_obs = jax.random.split(key)
-        u = jax.random.uniform(k_tick, (MAX_TRAVEL + 1, 2))
+        u = jax.random.uniform(key, (self.STEP_UNIFORMS,))
+        f, z, r, done = self._step(u, self.unpack(state), action, params)
+        return self.pack(f), z, r, done
+
+    def _step(self, u, f0, action, params):
         action = jnp.asarray(action, jnp.int32)
         is_bring = action > PERCEIVE
         j = jnp.clip(action - 1, 0, NUM_TOOLS - 1)
         cost = jnp.asarray(FETCH_COST, jnp.int32)[j]
+        u_ticks = u[:2 * (MAX_TRAVEL + 1)].reshape(MAX_TRAVEL + 1, 2)
 
         # Perceive: the reading is of the pre-tick worker state.
-        z_perc, out_perc = self._perceive(k_obs, state, params)
+        z_perc, out_perc = self._perceive(u[2 * (MAX_TRAVEL + 1):], f0, params)
         r = jnp.where(is_bring, 0.0, -0.5 - 2.0 * (out_perc == FAIL))
 
-        # Bring: travel ticks (terminal flags ignored), penalty after each.
-        # A loop, not an unrolled block: this step is inlined in many places (tree,
-        # rollouts, PGS look-ahead, local moves) and unrolling multiplies compile time.
+        # Bring: travel ticks (terminal flags ignored), penalty after each. A loop, not an
+        # unrolled block: this step is inlined in many places (tree, rollouts, PGS
+        # look-ahead, local moves) and unrolling multiplies compile time.
         def travel(t, c):
-            s, r = c
-            ticked, _ = self.worker_tick(u[t], s, params)
+            f, r = c
+            ticked, _ = self._tick(u_ticks[t], f, params)
             on = is_bring & (t < cost)
-            s = jnp.where(on, ticked, s)
-            return s, r - jnp.where(on, 2.0 * self._missing(s), 0.0)
+            f = jax.tree.map(lambda new, old: jnp.where(on, new, old), ticked, f)
+            return f, r - jnp.where(on, 2.0 * self._missing(f), 0.0)
 
-        s, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (state, r))
-        was_present = s[PRESENT0 + j] == 1
-        needed_j = s[NEEDED0 + j] == 1
+        f, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (f0, r))
+        onehot = jnp.arange(NUM_TOOLS) == j
+        was_present = jnp.sum(jnp.where(onehot, f["present"], 0)) == 1
+        needed_j = jnp.sum(jnp.where(onehot, f["needed"], 0)) == 1
         deliver = jnp.where(was_present, -10.0, jnp.where(needed_j, 5.0, -10.0))
         r = r + jnp.where(is_bring, deliver, 0.0)
-        s = jnp.where(is_bring, s.at[PRESENT0 + j].set(1), s)
+        f = dict(f, present=jnp.where(is_bring & onehot, 1, f["present"]))
 
         # Regular tick: decides termination; no missing-tool penalty.
-        s, done = self.worker_tick(u[MAX_TRAVEL], s, params)
+        f, done = self._tick(u_ticks[MAX_TRAVEL], f, params)
         r = r + jnp.where(done, 10.0, 0.0)
         z = jnp.where(is_bring, BRING_OBS, z_perc).astype(jnp.int32)
-        return s, z, r.astype(jnp.float32), done
+        return f, z, r.astype(jnp.float32), done
 
     def local_move(self, key, prev_state, action, obs, params):
         """DOMAINS.md A8: step, flip one element's ok, one extra tick, validate."""
-        k_step, k_el, k_tick, k_obs = jax.random.split(key, 4)
-        s, _, _, _ = self.step(k_step, prev_state, action, params)
-        e = jax.random.randint(k_el, (), 0, 2)
-        s = s.at[OK0 + e].set(1 - s[OK0 + e])
-        s, _ = self.worker_tick(jax.random.uniform(k_tick, (2,)), s, params)
-        z, _ = self._perceive(k_obs, s, params)
+        u = jax.random.uniform(key, (self.STEP_UNIFORMS + 6,))
+        f, _, _, _ = self._step(u[:self.STEP_UNIFORMS], self.unpack(prev_state), action,
+                                params)
+        v = u[self.STEP_UNIFORMS:]
+        board = coin(v[0], 0.5)
+        f = dict(f, ok0=jnp.where(board, 1 - f["ok0"], f["ok0"]),
+                 ok1=jnp.where(board, f["ok1"], 1 - f["ok1"]))
+        f, _ = self._tick(v[1:3], f, params)
+        z, _ = self._perceive(v[3:6], f, params)
         accepted = jnp.where(action == PERCEIVE, z == obs, True)
-        return s, accepted
+        return self.pack(f), accepted
 
     def worker_activity(self, state):
         return state[ACT]

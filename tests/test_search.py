@@ -6,7 +6,7 @@ import pytest
 
 from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch
+from airec_jax.episode import batch_keys, run_batch, run_batch_reference
 
 MAINT = registry.get("maintenance").domain
 TIGER = registry.get("tiger").domain
@@ -65,15 +65,34 @@ def test_first_visit_creates_no_child():
 def test_path_returns_match_reference():
     rng = np.random.default_rng(0)
     r = rng.normal(size=20).astype(np.float32)
-    for length, tail, gamma in [(1, 3.0, 0.95), (7, -2.0, 0.95), (20, 0.0, 0.5), (5, 1.0, 1.0)]:
-        got = np.asarray(search._path_returns(jnp.asarray(r), jnp.int32(length),
-                                              jnp.float32(tail), gamma))
-        want = np.zeros(20)
-        g = tail
+    # Realistic settings: the depth cap keeps gamma^D >= 0.01 (89 steps at 0.95).
+    r = rng.normal(size=89).astype(np.float32) * 10
+    for length, tail, gamma in [(1, 3.0, 0.95), (7, -2.0, 0.95), (89, 5.0, 0.95),
+                                (40, 0.0, 0.95), (5, 1.0, 1.0)]:
+        g = search.power_table(gamma, 89)
+        F = np.asarray(search.discounted_suffix(jnp.asarray(r), jnp.int32(length), g))
+        prefix, acc = np.zeros(89, np.float32), np.float32(0)
+        for t in range(length):          # what the descent accumulates
+            prefix[t] = acc
+            acc = acc + g[t] * r[t]
+        got = np.asarray(search.path_returns(jnp.asarray(prefix), acc, jnp.int32(length),
+                                             jnp.float32(tail), g))
+        want, want_f = np.zeros(89), np.zeros(89)
+        ret, f = tail, 0.0
         for t in reversed(range(length)):
-            g = r[t] + gamma * g
-            want[t] = g
-        np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-5)
+            ret = r[t] + gamma * ret
+            f = r[t] + gamma * f
+            want[t], want_f[t] = ret, f
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=2e-3)
+        np.testing.assert_allclose(F, want_f, rtol=1e-4, atol=2e-3)
+    # IRE's feature discount 0.5 over a deep path: the stable suffix stays exact.
+    g = search.power_table(0.5, 89)
+    F = np.asarray(search.discounted_suffix(jnp.asarray(r), jnp.int32(60), g))
+    f, want_f = 0.0, np.zeros(89)
+    for t in reversed(range(60)):
+        f = r[t] + 0.5 * f
+        want_f[t] = f
+    np.testing.assert_allclose(F, want_f, rtol=1e-4, atol=1e-4)
 
 
 def _run(domain, cfg, seed, idx):
@@ -95,6 +114,19 @@ def test_episode_determinism_alone_and_in_batch():
     # Different seeds give different episodes.
     other = _run(MAINT, cfg, 4, np.arange(100))
     assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
+
+
+@pytest.mark.parametrize("planner", ["pomcp", "rage"])
+def test_lane_search_equals_reference(planner):
+    # The fast lane-parallel runner must be bit-identical to the sequential reference.
+    cfg = PlannerConfig(planner=planner, num_simulations=24)
+    p = jax.tree.map(lambda x: jnp.broadcast_to(x, (6,)), MAINT.make_params())
+    keys, knobs = batch_keys(11, np.arange(6)), make_knobs(MAINT)
+    fast = run_batch(MAINT, cfg, keys, p, knobs)
+    ref = run_batch_reference(MAINT, cfg, keys, p, knobs)
+    for field in ("discounted_return", "actions", "observations", "steps", "belief_empty"):
+        np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                      np.asarray(getattr(ref, field)))
 
 
 def test_trace_is_consistent_with_returns():

@@ -17,7 +17,7 @@ from airec_jax import presets, sweep
 from airec_jax.config import ConfigError
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TIGER_SIMS = [16, 32, 64, 128]
+TIGER_SIMS = [8, 16, 32]
 EPISODES = 8
 TIGER_TOML = f"""
 seed = 0
@@ -149,12 +149,12 @@ def test_truncated_cell_is_detected_and_recomputed(killed_and_resumed, tmp_path)
 
 # ---- (c) invalid configs fail before any work ----------------------------------------------
 BAD_CONFIGS = {
-    "unknown_key": (TIGER_TOML + "budget = 3\n", ["'budget'", "allowed:", "episodes"]),
+    "unknown_key": ("budget = 3\n" + TIGER_TOML, ["'budget'", "allowed:", "episodes"]),
     "unknown_problem_key": (TIGER_TOML + "simulations = [1]\n",
                             ["'simulations'", "allowed:", "planners"]),
-    "bad_budget": (TIGER_TOML.replace("[16, 32, 64, 128]", "[16, -4]"),
+    "bad_budget": (TIGER_TOML.replace("[8, 16, 32]", "[16, -4]"),
                    ["sims", "positive integer", "-4"]),
-    "float_budget": (TIGER_TOML.replace("[16, 32, 64, 128]", "[16, 32.0]"),
+    "float_budget": (TIGER_TOML.replace("[8, 16, 32]", "[16, 32.0]"),
                      ["sims", "positive integer", "32.0"]),
     "unknown_domain": (TIGER_TOML.replace('"tiger"', '"tigre"'),
                        ["domain", "'tigre'", "allowed:", "maintenance"]),

@@ -1,0 +1,123 @@
+"""``airec plot``: figures and Table 1 from a (fabricated) results folder."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from airec_jax import plots, sweep
+from airec_jax.io import write_json_atomic
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = plots.find_paper_results()
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def fake_cell(out, domain, setting, planner, sims, mean, se=1.0, episodes=100):
+    rec = {k: 0.0 for k in sweep.CSV_COLUMNS}
+    cell = sweep.Cell(domain, setting, planner, sims, episodes, 0)
+    rec.update(domain=domain, setting=setting, planner=planner, sims=sims,
+               episodes=episodes, seed=0, discounted_return_mean=mean,
+               discounted_return_se=se, belief_empty_episodes=0, git_commit="g",
+               jax_version="j", device="cpu", cell=cell.identity(), cell_hash=cell.hash)
+    write_json_atomic(sweep.cell_path(str(out), cell), rec)
+
+
+@pytest.fixture
+def results(tmp_path):
+    """Maintenance with one curve missing (high RAGE) and PGS on low; Assembly."""
+    for lv, base in (("low", -30.0), ("medium", -27.0), ("high", -24.0)):
+        for k, sims in enumerate((32, 64, 128, 256)):
+            fake_cell(tmp_path, "maintenance", lv, "pomcp", sims, base + k)
+            if lv != "high":
+                fake_cell(tmp_path, "maintenance", lv, "rage", sims, base / 2 + k, 0.8)
+    fake_cell(tmp_path, "maintenance", "low", "pgs", 64, -20.0)
+    for planner, base in (("pomcp", -29.0), ("rage", -25.0)):
+        for k, sims in enumerate((256, 512)):
+            fake_cell(tmp_path, "assembly", "default", planner, sims, base + 3 * k)
+    # ... plus a corrupt cell file, which must be ignored, not crash the plot
+    with open(os.path.join(tmp_path, "cells", "assembly-default-rage-1024.json"), "w") as f:
+        f.write('{"domain": "assembly", "sims": 10')
+    return tmp_path
+
+
+def check_png(path):
+    assert os.path.isfile(path), path
+    with open(path, "rb") as f:
+        assert f.read(8) == PNG_MAGIC
+    assert os.path.getsize(path) > 10_000
+
+
+def test_make_all_writes_figures_and_table(results):
+    written = plots.make_all(str(results), PAPER)
+    fig1 = os.path.join(results, "figures", "fig1_maintenance.png")
+    fig3 = os.path.join(results, "figures", "fig3_assembly.png")
+    table = os.path.join(results, "table1.md")
+    assert written == [fig1, fig3, table]
+    check_png(fig1)
+    check_png(fig3)
+    text = open(table).read()
+    lines = [ln for ln in text.splitlines() if ln.startswith("| ")]
+    assert lines[0].startswith("| Problem | Planner |")
+    body = [ln.split("|")[1:-1] for ln in lines[1:] if not ln.startswith("|---")]
+    body = [[c.strip() for c in row] for row in body]
+    # best of Maintenance low POMCP: -27 at 256 sims, largest budget also 256
+    low_pomcp = body[0]
+    assert low_pomcp[:2] == ["Maintenance, Low", "POMCP"]
+    assert low_pomcp[2] == "-27.00 \u00b1 1.00 (256)"
+    assert low_pomcp[3] == "-27.00 \u00b1 1.00 (256)"
+    planners = [row[1] for row in body]
+    assert planners.count("PGS") >= 1
+    # the high-expertise RAGE curve is missing: ours "—", the paper's still shown
+    high = [row for row in body if row[1] == "RAGE"][2]
+    assert high[2] == "\u2014"
+    if PAPER:
+        assert low_pomcp[4] == "-21.52 \u00b1 1.462"
+        assert high[4] == "-7.322 \u00b1 0.846"
+        asm = [row for row in body if row[0] == "Assembly"][0]
+        assert asm[1] == "POMCP" and asm[2] == "-26.00 \u00b1 1.00 (512)"
+        assert asm[4] == "-11.45 \u00b1 0.474"
+
+
+def test_plot_without_paper_and_with_missing_problems(tmp_path):
+    fake_cell(tmp_path, "maintenance", "medium", "pomcp", 32, -20.0)   # nothing else
+    written = plots.make_all(str(tmp_path), None)
+    for p in written[:2]:
+        check_png(p)
+    text = open(written[2]).read()
+    assert "Maintenance, Medium | POMCP | -20.00" in text
+    assert "not available" in text
+
+
+def test_plot_from_summary_csv_only(tmp_path):
+    fake_cell(tmp_path, "assembly", "default", "rage", 256, -20.0)
+    sweep.write_summary_csv(str(tmp_path))
+    os.remove(os.path.join(tmp_path, "cells", "assembly-default-rage-256.json"))
+    recs = plots.load_results(str(tmp_path))
+    assert [(r["planner"], r["sims"]) for r in recs] == [("rage", 256)]
+    plots.make_all(str(tmp_path), None)
+    assert "| Assembly | RAGE | -20.00" in open(os.path.join(tmp_path, "table1.md")).read()
+
+
+def test_plot_cli(results, tmp_path):
+    args = [sys.executable, "-m", "airec_jax.cli", "plot", str(results)]
+    if PAPER:
+        args += ["--paper", PAPER]
+    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "fig1_maintenance.png" in res.stdout and "table1.md" in res.stdout
+    bad = subprocess.run([sys.executable, "-m", "airec_jax.cli", "plot",
+                          str(tmp_path / "nope")], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(PAPER is None, reason="paper_results.json not present")
+def test_paper_curves_are_read():
+    paper = plots.load_paper(PAPER)
+    c = plots.paper_curve(paper, "maintenance", "rage", "low")
+    assert c[0] == (32, -16.0, 1.105) and c[-1][0] == 131072 and len(c) == 13
+    assert len(plots.paper_curve(paper, "assembly", "pomcp")) == 10
+    assert plots.paper_curve(paper, "assembly", "pgs") == []
+    assert json.dumps(plots.curves([]))  == "{}"
