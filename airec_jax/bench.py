@@ -1,0 +1,136 @@
+"""Throughput benchmarks: ``airec bench`` and the functions behind scripts/benchmark.py.
+
+Two measurements, compile time always excluded from the rates:
+  * episodes: a batch of E full episodes (search + real steps + belief updates);
+    simulations/s = (real steps taken x sims) / wall time.
+  * search: one search per episode of the batch from the initial belief, at growing
+    budgets, to show that the time per simulation stays flat (no per-simulation work that
+    grows with the tree).
+"""
+from __future__ import annotations
+
+import json
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from airec_jax import belief as belief_lib, lane_search, relevance
+from airec_jax.config import ConfigError
+from airec_jax.episode import batch_keys, run_batch
+from airec_jax.runner import build, device_name, enable_compilation_cache, git_commit
+
+
+def peak_memory_mb() -> float:
+    """Peak device memory where the backend reports it, else the process's peak RSS."""
+    try:
+        stats = jax.devices()[0].memory_stats() or {}
+        if "peak_bytes_in_use" in stats:
+            return stats["peak_bytes_in_use"] / 2 ** 20
+    except Exception:  # noqa: BLE001
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _batched_params(dom, spec_params, episodes):
+    params = dom.make_params(**spec_params)
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
+
+
+def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=100, seed=0,
+                   repeats=1, **options) -> dict:
+    enable_compilation_cache()
+    spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
+    dom = spec.domain
+    params = _batched_params(dom, spec.params, episodes)
+    keys = batch_keys(seed, np.arange(episodes))
+    t0 = time.perf_counter()
+    compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
+    compile_s = time.perf_counter() - t0
+    best = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = jax.block_until_ready(compiled(keys, params, knobs))
+        wall = time.perf_counter() - t0
+        best = wall if best is None else min(best, wall)
+    steps = int(np.asarray(res.steps).sum())
+    return {
+        "mode": "episodes", "domain": domain, "setting": setting, "planner": planner,
+        "sims": sims, "episodes": episodes, "seed": seed, "real_steps": steps,
+        "wall_seconds": best, "compile_seconds": compile_s,
+        "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
+        "peak_memory_mb": peak_memory_mb(), "device": device_name(),
+        "jax_version": jax.__version__, "git_commit": git_commit(),
+    }
+
+
+def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, seed=0,
+                 **options) -> dict:
+    """One search per lane from the initial belief: seconds per simulation."""
+    enable_compilation_cache()
+    spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
+    dom = spec.domain
+    p1 = dom.make_params(**spec.params)
+    params = _batched_params(dom, spec.params, episodes)
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    bel, cnt = jax.vmap(lambda k: belief_lib.initial_belief(dom, cfg, k, p1))(keys)
+    table = jax.vmap(lambda _: relevance.empty_table(dom))(jnp.arange(episodes))
+    active = jnp.ones((episodes,), bool)
+
+    def run(k, b, c, t):
+        out = lane_search.search_lanes(dom, cfg, knobs, params, k, b, c, t, active)
+        return out.tree.node_visits[:, 0], out.tree.num_nodes
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(run).lower(keys, bel, cnt, table).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    visits, nodes = jax.block_until_ready(compiled(keys, bel, cnt, table))
+    wall = time.perf_counter() - t0
+    assert int(visits.min()) == sims
+    return {
+        "mode": "search", "domain": domain, "setting": setting, "planner": planner,
+        "sims": sims, "episodes": episodes, "wall_seconds": wall,
+        "compile_seconds": compile_s, "seconds_per_simulation": wall / (sims * episodes),
+        "sims_per_second": sims * episodes / wall, "max_nodes": int(nodes.max()),
+        "peak_memory_mb": peak_memory_mb(), "device": device_name(),
+        "jax_version": jax.__version__, "git_commit": git_commit(),
+    }
+
+
+def add_command(sub, positive_int, add_planner_args, planner_options):
+    p = sub.add_parser("bench", help="measure simulations per second")
+    p.add_argument("--domain", required=True)
+    p.add_argument("--setting", default=None)
+    add_planner_args(p)
+    p.add_argument("--sims", type=positive_int("sims"), default=1024)
+    p.add_argument("--episodes", type=positive_int("episodes"), default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mode", default="episodes", help="episodes (full batch) or search")
+    p.add_argument("--repeats", type=positive_int("repeats"), default=1)
+    p.add_argument("--json", default=None)
+
+    def run(args):
+        from airec_jax.cli import _fail
+        opts = planner_options(args)
+        try:
+            if args.particles is not None:
+                raise ConfigError("--particles is not supported by bench")
+            if args.mode == "episodes":
+                res = bench_episodes(args.domain, args.setting, args.planner, args.sims,
+                                     args.episodes, args.seed, args.repeats, **opts)
+            elif args.mode == "search":
+                res = bench_search(args.domain, args.setting, args.planner, args.sims,
+                                   args.episodes, args.seed, **opts)
+            else:
+                raise ConfigError(f"mode must be one of episodes, search; got {args.mode!r}")
+        except ConfigError as e:
+            _fail(str(e))
+        print(json.dumps(res, indent=1))
+        if args.json:
+            from airec_jax.io import write_json_atomic
+            write_json_atomic(args.json, res)
+
+    p.set_defaults(func=run)

@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Throughput table (issue #2 / #5): simulations per second, compile excluded.
+
+  python scripts/benchmark.py                 # batch curve + flat time-per-simulation
+  python scripts/benchmark.py --quick         # smaller budgets (a few minutes)
+  python scripts/benchmark.py --json results/bench/cpu.json
+
+Part 1: Maintenance and Assembly, POMCP, 1024 sims, with 1, 16 and 100 episodes batched.
+Part 2: one search from the initial belief at 1024 ... 131072 sims: seconds per simulation
+        (must stay flat; the 131072/1024 ratio is printed).
+Part 3: PGS and RAGE vs POMCP at 1024 sims, 100 episodes (Maintenance).
+"""
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from airec_jax.bench import bench_episodes, bench_search  # noqa: E402
+from airec_jax.io import write_json_atomic  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3")
+    args = ap.parse_args()
+    skip = set(args.skip.split(",")) - {""}
+    rows = []
+    sims = 256 if args.quick else 1024
+    if "1" not in skip:
+        print(f"== Part 1: POMCP, {sims} sims, episodes batched ==")
+        for domain in ("maintenance", "assembly"):
+            for b in (1, 16, 100):
+                r = bench_episodes(domain, None, "pomcp", sims, b)
+                rows.append(r)
+                print(f"{domain:12s} B={b:4d}  {r['sims_per_second']:10.0f} sims/s  "
+                      f"{r['episodes_per_second']:7.2f} episodes/s  compile "
+                      f"{r['compile_seconds']:.1f} s", flush=True)
+    if "2" not in skip:
+        budgets = (1024, 16384) if args.quick else (1024, 8192, 131072)
+        print("== Part 2: one search (1 lane), seconds per simulation ==")
+        for domain in ("maintenance", "assembly"):
+            base = None
+            for n in budgets:
+                r = bench_search(domain, None, "pomcp", n, 1)
+                rows.append(r)
+                base = base or r["seconds_per_simulation"]
+                print(f"{domain:12s} N={n:7d}  {r['seconds_per_simulation'] * 1e6:8.2f} us/sim "
+                      f"(x{r['seconds_per_simulation'] / base:.2f} of N={budgets[0]})  "
+                      f"nodes {r['max_nodes']}", flush=True)
+    if "3" not in skip:
+        print(f"== Part 3: planners at {sims} sims, 100 episodes (Maintenance medium) ==")
+        base = None
+        for planner in ("pomcp", "pgs", "rage"):
+            r = bench_episodes("maintenance", None, planner, sims, 100)
+            rows.append(r)
+            base = base or r["sims_per_second"]
+            print(f"{planner:6s} {r['sims_per_second']:10.0f} sims/s "
+                  f"(x{r['sims_per_second'] / base:.2f} of POMCP)", flush=True)
+    if args.json:
+        write_json_atomic(args.json, {"command": " ".join(sys.argv), "rows": rows})
+        print("wrote", args.json)
+
+
+if __name__ == "__main__":
+    main()
