@@ -157,3 +157,34 @@ def run_batch(domain, cfg, keys, params, knobs) -> EpisodeResult:
 def batch_keys(seed: int, indices):
     """Episode keys for the given episode indices: key_i = fold_in(PRNGKey(seed), i)."""
     return jax.vmap(lambda i: episode_key(seed, i))(jnp.asarray(indices, jnp.uint32))
+
+
+def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None) -> EpisodeResult:
+    """:func:`run_batch` with the episode batch split over ``devices`` (default: all local
+    devices) by ``shard_map``: each device plays its own slice of episodes independently
+    (no cross-device traffic inside the loop). Results equal the single-device run, since
+    each episode depends only on its own key. The batch must divide evenly."""
+    import numpy as np
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    devices = list(jax.local_devices() if devices is None else devices)
+    B = keys.shape[0]
+    if B % len(devices):
+        raise ValueError(f"episodes ({B}) must be a multiple of the device count "
+                         f"({len(devices)}) to shard the batch")
+    if len(devices) == 1:
+        return run_batch(domain, cfg, keys, params, knobs)
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    fn = _sharded_fn(domain, cfg, mesh)
+    return fn(keys, params, knobs)
+
+
+@functools.lru_cache(maxsize=None)
+def _sharded_fn(domain, cfg, mesh):
+    from jax.sharding import PartitionSpec as P
+
+    def local(keys, params, knobs):
+        return run_batch.__wrapped__(domain, cfg, keys, params, knobs)
+
+    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(P("batch"), P("batch"), P()),
+                                 out_specs=P("batch"), check_vma=False))

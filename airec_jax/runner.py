@@ -17,7 +17,7 @@ import numpy as np
 
 from airec_jax import registry
 from airec_jax.config import ConfigError, KNOB_NAMES, PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch
+from airec_jax.episode import _sharded_fn, batch_keys, run_batch
 
 _CACHE_READY = False
 
@@ -93,7 +93,14 @@ def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
     keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
 
     t0 = time.perf_counter()
-    compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
+    n_dev = jax.local_device_count()
+    if n_dev > 1 and episodes % n_dev == 0:
+        # Split the episode batch over all local devices (identical results).
+        from jax.sharding import Mesh
+        mesh = Mesh(np.asarray(jax.local_devices()), ("batch",))
+        compiled = _sharded_fn(dom, cfg, mesh).lower(keys, params, knobs).compile()
+    else:
+        compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(keys, params, knobs))
