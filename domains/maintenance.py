@@ -227,6 +227,31 @@ class Maintenance(Domain):
         return jnp.where(action == PERCEIVE, 0.0, jnp.where(good, 1.0, -1.0)).astype(
             jnp.float32)
 
+    def pgs_lookahead(self, key, state, params):
+        """PGS look-ahead scores v_a = p(s) + delta(s, a, s'_a), float32[A], with the same
+        distribution as stepping a copy per action (DOMAINS.md A7), but cheaper:
+        perceive scores delta = 0; bringing a present tool, or a tool that can never be
+        needed (hammer, drill, pliers), scores -1 without simulation; for the useful
+        tools only the travel ticks can make them needed (the tool is present from the
+        delivery on), so each gets its own independent simulation of those ticks."""
+        f = self.unpack(state)
+        u = jax.random.uniform(key, (3, MAX_TRAVEL, 2))
+        useful = jnp.arange(3)
+        cost = jnp.asarray(FETCH_COST, jnp.int32)[:3]
+
+        def becomes_needed(j, uj, c):
+            def travel(t, g):
+                ticked, _ = self._tick(uj[t], g, params)
+                return jax.tree.map(lambda new, old: jnp.where(t < c, new, old), ticked, g)
+            g = jax.lax.fori_loop(0, MAX_TRAVEL, travel, f)
+            return jnp.sum(jnp.where(jnp.arange(NUM_TOOLS) == j, g["needed"], 0)) == 1
+
+        needed_after = jax.vmap(becomes_needed)(useful, u, cost)
+        absent = f["present"][:3] == 0
+        delta_useful = jnp.where(needed_after & absent, 1.0, -1.0)
+        delta = jnp.concatenate([jnp.zeros((1,)), delta_useful, -jnp.ones((3,))])
+        return self.pgs(state, params) + delta.astype(jnp.float32)
+
     def pgs_candidates(self, state, params):
         active = state[ACTIVE0:ACTIVE0 + NUM_TOOLS] == 1
         return jnp.concatenate([jnp.ones((1,), bool), active])

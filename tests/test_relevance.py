@@ -175,3 +175,34 @@ def test_invalid_knobs_rejected():
                 {"alpha": float("nan")}, {"bogus": 1.0}, {"shaping_discount": 2.0}):
         with pytest.raises(ConfigError):
             make_knobs(MAINT, **bad)
+
+
+def test_maintenance_fast_lookahead_has_the_generic_distribution():
+    # The domain's cheaper look-ahead must score every action like stepping a copy.
+    class Generic(type(MAINT)):
+        pgs_lookahead = None
+    p = MAINT.make_params()
+    n = 20000
+    keys = jax.random.split(jax.random.PRNGKey(3), n)
+    s = jax.vmap(MAINT.init_state, in_axes=(0, None))(keys, p)
+    for t in range(3):       # some variety: a few perceive steps, then bring the drill
+        s = jax.vmap(lambda k, x: MAINT.step(k, x, jnp.int32(0), p)[0])(
+            jax.random.split(jax.random.PRNGKey(20 + t), n), s)
+    s = jax.vmap(lambda k, x: MAINT.step(k, x, jnp.int32(5), p)[0])(
+        jax.random.split(jax.random.PRNGKey(30), n), s)
+    ks = jax.random.split(jax.random.PRNGKey(4), n)
+    fast = jax.jit(jax.vmap(lambda k, x: MAINT.pgs_lookahead(k, x, p)))(ks, s)
+    actions = jnp.arange(MAINT.num_actions)
+
+    def generic(k, x):
+        keys = jax.random.split(k, MAINT.num_actions)
+        nxt = jax.vmap(lambda kk, a: MAINT.step(kk, x, a, p)[0])(keys, actions)
+        return MAINT.pgs(x, p) + jax.vmap(lambda a, s2: MAINT.pgs_delta(x, a, s2, p))(
+            actions, nxt)
+
+    slow = jax.jit(jax.vmap(generic))(ks, s)
+    for a in range(MAINT.num_actions):
+        for v in np.unique(np.asarray(slow[:, a])):
+            pf, ps = float(jnp.mean(fast[:, a] == v)), float(jnp.mean(slow[:, a] == v))
+            assert abs(pf - ps) < 4 * np.sqrt(max(ps * (1 - ps), 1e-4) / n) + 1e-3, (a, v)
+    assert not bool(jnp.all(fast == slow)), "independent draws, not the same stream"
