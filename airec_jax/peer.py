@@ -69,7 +69,10 @@ MISMATCH_NOTES = {
     "rocksample": [
         "pomdp_py's shipped RockSample allows 'sample' on an empty cell (reward 0, no-op); "
         "ours masks it as illegal. The harness masks it too (a subclass of the shipped "
-        "RSPolicyModel drops Sample off a rock), so tree and rollouts use our legal set.",
+        "RSPolicyModel drops Sample off a rock), so tree and rollouts use our legal set. "
+        "That subclass also caches the sorted legal list per position (the shipped one "
+        "rebuilds Python sets on every call), so the peer's rollout policy is slightly "
+        "cheaper than the shipped one.",
         "pomdp_py's north is y-1 (ours y+1): a relabelling of the two vertical moves with "
         "the same rock coordinates, so the problem is the same up to action names.",
         "pomdp_py's shipped init_particles_belief hard-codes 200 particles and "
@@ -102,9 +105,23 @@ def _tiger_models(variant: str):
     """(TransitionModel, ObservationModel, RewardModel, PolicyModel, State cls, init states)."""
     from pomdp_py.problems.tiger import tiger_problem as tp
 
+    class SortedPolicyModel(tp.PolicyModel):
+        """The shipped uniform policy; its action list comes from a set of strings, whose
+        order changes with PYTHONHASHSEED, so fix it (same cost, reproducible seeds)."""
+        ACTIONS = sorted(tp.PolicyModel.ACTIONS, key=lambda a: a.name)
+
+        def get_all_actions(self, state=None, history=None):
+            return SortedPolicyModel.ACTIONS
+
+    class SortedTransition(tp.TransitionModel):
+        """The shipped reset-after-open transition with a fixed state order (see above)."""
+
+        def get_all_states(self):
+            return [tp.TigerState("tiger-left"), tp.TigerState("tiger-right")]
+
     if variant == "shipped":
-        return (tp.TransitionModel(), tp.ObservationModel(TIGER_NOISE), tp.RewardModel(),
-                tp.PolicyModel(), tp.TigerState)
+        return (SortedTransition(), tp.ObservationModel(TIGER_NOISE), tp.RewardModel(),
+                SortedPolicyModel(), tp.TigerState)
     if variant != "terminal":
         raise ValueError(f"peer tiger variant must be 'shipped' or 'terminal', got {variant!r}")
 
@@ -130,7 +147,7 @@ def _tiger_models(variant: str):
             return 0 if state.name == "terminal" else self._reward_func(state, action)
 
     return (TerminalTransition(), TerminalObservation(TIGER_NOISE), TerminalReward(),
-            tp.PolicyModel(), TerminalTigerState)
+            SortedPolicyModel(), TerminalTigerState)
 
 
 def make_tiger(num_particles: int, true_side: str, variant: str = "shipped"):
@@ -154,13 +171,25 @@ def make_rocksample(num_particles: int, rocktypes):
     rock_locs = {pos: i for i, pos in enumerate(ROCKSAMPLE_ROCKS)}
 
     class LegalRSPolicyModel(rp.RSPolicyModel):
-        """The shipped policy model minus 'sample' off a rock (our legal-action mask)."""
+        """The shipped policy model minus 'sample' off a rock (our legal-action mask).
+
+        The shipped lists come from sets (order depends on PYTHONHASHSEED); they are
+        sorted by name and cached per position, for reproducible seeds."""
+
+        def __init__(self, n, k):
+            super().__init__(n, k)
+            self._cache = {}
 
         def get_all_actions(self, **kwargs):
-            actions = super().get_all_actions(**kwargs)
             state = kwargs.get("state", None)
-            if state is not None and tuple(state.position) not in rock_locs:
-                actions = [a for a in actions if not isinstance(a, rp.SampleAction)]
+            key = None if state is None else (tuple(state.position), bool(state.terminal))
+            actions = self._cache.get(key)
+            if actions is None:
+                actions = super().get_all_actions(**kwargs)
+                if state is not None and tuple(state.position) not in rock_locs:
+                    actions = [a for a in actions if not isinstance(a, rp.SampleAction)]
+                actions = sorted(actions, key=lambda a: a.name)
+                self._cache[key] = actions
             return actions
 
         def sample(self, state, **kwargs):

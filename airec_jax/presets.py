@@ -12,8 +12,9 @@ MAINTENANCE_SETTINGS = ("low", "medium", "high")
 MAINTENANCE_MIN_SIMS = 32      # the paper's Figure 1 starts at 32 simulations
 ASSEMBLY_MIN_SIMS = 256        # ... and its Assembly figure at 256
 PAPER_MAX_SIMS = 131072        # 2 ** 17, the last point of every curve and Table 1
-QUICK_MAINTENANCE_MAX = 256
-QUICK_ASSEMBLY_MAX = 512
+# Sized so the quick preset takes about 20 minutes on 2 cores (RAGE dominates).
+QUICK_MAINTENANCE_MAX = 128
+QUICK_ASSEMBLY_MAX = 256
 
 
 def doubling(lo: int, hi: int) -> list:
