@@ -318,8 +318,8 @@ def test_presets():
     assert {c.setting for c in p if c.domain == "maintenance"} == {"low", "medium", "high"}
     assert {c.episodes for c in p} == {100} and {c.seed for c in p} == {0}
     q = sweep.config_cells(sweep.parse_config(presets.get("quick"), "quick"))
-    assert max(c.sims for c in q if c.domain == "maintenance") == 256
-    assert {c.sims for c in q if c.domain == "assembly"} == {256, 512}
+    assert {c.sims for c in q if c.domain == "maintenance"} == {32, 64, 128}
+    assert {c.sims for c in q if c.domain == "assembly"} == {256}
     assert {c.planner for c in q} == {"pomcp", "rage"}
     q2 = presets.get("quick", max_sims=1024, pgs=True)
     assert q2["problem"][1]["sims"] == [256, 512, 1024]
