@@ -107,7 +107,8 @@ def add_command(sub, positive_int, add_planner_args, planner_options):
     add_planner_args(p)
     p.add_argument("--sims", type=positive_int("sims"), default=1024)
     p.add_argument("--episodes", type=positive_int("episodes"), default=100)
-    p.add_argument("--seed", type=int, default=0)
+    from airec_jax.cli import nonneg_int
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--mode", default="episodes", help="episodes (full batch) or search")
     p.add_argument("--repeats", type=positive_int("repeats"), default=1)
     p.add_argument("--json", default=None)

@@ -79,28 +79,28 @@ def cmd_run(args):
         print(f"  wrote {args.json}")
 
 
-def positive_int(name):
+def int_arg(name, minimum):
+    """argparse type: an integer >= minimum, with a one-line message naming ``name``."""
+    what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+    if minimum == 0:
+        what = "a non-negative integer"
+
     def parse(text):
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got "
-                                             f"{text!r}") from None
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {v}")
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {v}")
         return v
     return parse
 
 
-def nonneg_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got "
-                                         f"{text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {v}")
-    return v
+def positive_int(name):
+    return int_arg(name, 1)
+
+
+nonneg_int = int_arg("seed", 0)
 
 
 def make_parser():

@@ -262,20 +262,10 @@ def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") 
 def _save(fig, path):
     """savefig into memory, then write atomically (no half-written PNG on a kill)."""
     import io
-    import tempfile
+    from airec_jax.io import write_bytes_atomic
     buf = io.BytesIO()
     fig.savefig(buf, dpi=130, format="png")
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes_atomic(path, buf.getvalue())
 
 
 # ---- Table 1 ----------------------------------------------------------------------------

@@ -19,18 +19,8 @@ def _fail(msg, code=2):
     raise SystemExit(code)
 
 
-def _nonneg_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got "
-                                         f"{text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {v}")
-    return v
-
-
 def add_commands(sub, positive_int):
+    from airec_jax.cli import int_arg
     from airec_jax.presets import PRESETS
 
     p = sub.add_parser("sweep", help="run a grid of cells (resumable)",
@@ -45,7 +35,7 @@ def add_commands(sub, positive_int):
                    help="drop budgets above N (for quick: both problems go up to N)")
     p.add_argument("--episodes", type=positive_int("episodes"), default=None,
                    help="episodes per cell (overrides the config)")
-    p.add_argument("--seed", type=_nonneg_int, default=None,
+    p.add_argument("--seed", type=int_arg('seed', 0), default=None,
                    help="seed shared by all cells (overrides the config; default 0)")
     p.add_argument("--pgs", default=None, action=argparse.BooleanOptionalAction,
                    help="presets: add (or drop) PGS as an extra planner")

@@ -27,13 +27,16 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3")
+    ap.add_argument("--domains", default="maintenance,assembly",
+                    help="domains for parts 1 and 2 (comma list)")
     args = ap.parse_args()
     skip = set(args.skip.split(",")) - {""}
+    domains = [d for d in args.domains.split(",") if d]
     rows = []
     sims = 256 if args.quick else 1024
     if "1" not in skip:
         print(f"== Part 1: POMCP, {sims} sims, episodes batched ==")
-        for domain in ("maintenance", "assembly"):
+        for domain in domains:
             for b in (1, 16, 100):
                 r = bench_episodes(domain, None, "pomcp", sims, b)
                 rows.append(r)
@@ -43,7 +46,7 @@ def main():
     if "2" not in skip:
         budgets = (1024, 16384) if args.quick else (1024, 8192, 131072)
         print("== Part 2: one search (1 lane), seconds per simulation ==")
-        for domain in ("maintenance", "assembly"):
+        for domain in domains:
             base = None
             for n in budgets:
                 r = bench_search(domain, None, "pomcp", n, 1)

@@ -36,21 +36,25 @@ def test_check_domain():
 
 
 def test_initial_perceive_rate():
-    s0 = jax.vmap(DOM.init_state, in_axes=(0, None))(
-        jax.random.split(jax.random.PRNGKey(1), 200_000), params())
-    keys = jax.random.split(jax.random.PRNGKey(2), 200_000)
-    _, z, r, _ = jax.jit(jax.vmap(DOM.step, in_axes=(0, 0, None, None)))(keys, s0, 0, params())
+    _, _, z, r, _ = step_from_initial(0, 200_000, 1)
     p = float(jnp.mean(z == 2))
     se = np.sqrt(0.8975 * 0.1025 / 200_000)
     assert abs(p - 0.8975) < 4 * se, p
     assert bool(jnp.all(r <= -0.5))
 
 
-def test_bring_multimeter_at_step0_distribution():
+def step_from_initial(action, n, seed):
+    """n independent initial states, each stepped once with ``action``."""
     s0 = jax.vmap(DOM.init_state, in_axes=(0, None))(
-        jax.random.split(jax.random.PRNGKey(3), 100_000), params())
-    keys = jax.random.split(jax.random.PRNGKey(4), 100_000)
-    s1, z, r, _ = jax.jit(jax.vmap(DOM.step, in_axes=(0, 0, None, None)))(keys, s0, 2, params())
+        jax.random.split(jax.random.PRNGKey(seed), n), params())
+    keys = jax.random.split(jax.random.PRNGKey(seed + 1), n)
+    s1, z, r, d = jax.jit(jax.vmap(DOM.step, in_axes=(0, 0, None, None)))(
+        keys, s0, action, params())
+    return s0, s1, z, r, d
+
+
+def test_bring_multimeter_at_step0_distribution():
+    s0, s1, z, r, _ = step_from_initial(2, 100_000, 3)
     r = np.asarray(r)
     assert set(np.unique(r)) <= {-18, -16, -14, -12, -10, -5, -1, 1, 3}
     assert abs(np.mean(r == -5) - 0.5) < 0.01
@@ -64,10 +68,7 @@ def test_bring_multimeter_at_step0_distribution():
 
 
 def test_bring_hammer_at_step0():
-    s0 = jax.vmap(DOM.init_state, in_axes=(0, None))(
-        jax.random.split(jax.random.PRNGKey(5), 50_000), params())
-    keys = jax.random.split(jax.random.PRNGKey(6), 50_000)
-    _, _, r, _ = jax.jit(jax.vmap(DOM.step, in_axes=(0, 0, None, None)))(keys, s0, 4, params())
+    _, _, _, r, _ = step_from_initial(4, 50_000, 5)
     r = np.asarray(r)
     assert set(np.unique(r)) == {-12.0, -10.0}
     assert abs(np.mean(r == -12) - 0.5) < 0.015
