@@ -5,7 +5,6 @@ Bad input gives one line on stderr naming the parameter and the allowed values, 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 

@@ -165,7 +165,7 @@ def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None) -> Episode
     (no cross-device traffic inside the loop). Results equal the single-device run, since
     each episode depends only on its own key. The batch must divide evenly."""
     import numpy as np
-    from jax.sharding import Mesh, PartitionSpec as P
+    from jax.sharding import Mesh
 
     devices = list(jax.local_devices() if devices is None else devices)
     B = keys.shape[0]

@@ -13,7 +13,6 @@ the argmax of the mean Q with random ties.
 """
 from __future__ import annotations
 
-import functools
 
 import chex
 import jax

@@ -11,7 +11,6 @@ Part 2: one search from the initial belief at 1024 ... 131072 sims: seconds per 
 Part 3: PGS and RAGE vs POMCP at 1024 sims, 100 episodes (Maintenance).
 """
 import argparse
-import json
 import os
 import sys
 
