@@ -10,7 +10,9 @@ from airec_jax import plots, sweep
 from airec_jax.io import write_json_atomic
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAPER = plots.find_paper_results()
+# The team's shared copy when present, else the test copy (CI clones may lack shared/).
+PAPER = plots.find_paper_results() or os.path.join(REPO, "tests", "data",
+                                                   "paper_results.json")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
