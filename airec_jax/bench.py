@@ -19,8 +19,9 @@ import numpy as np
 
 from airec_jax import belief as belief_lib, lane_search, relevance
 from airec_jax.config import ConfigError
-from airec_jax.episode import batch_keys, run_batch
-from airec_jax.runner import build, device_name, enable_compilation_cache, git_commit
+from airec_jax.episode import batch_keys, compile_batch
+from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
+                              git_commit)
 
 
 def peak_memory_mb() -> float:
@@ -34,20 +35,15 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _batched_params(dom, spec_params, episodes):
-    params = dom.make_params(**spec_params)
-    return jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
-
-
 def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=100, seed=0,
                    repeats=1, **options) -> dict:
     enable_compilation_cache()
     spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
     dom = spec.domain
-    params = _batched_params(dom, spec.params, episodes)
+    params = batched_params(dom, spec.params, episodes)
     keys = batch_keys(seed, np.arange(episodes))
     t0 = time.perf_counter()
-    compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
+    compiled = compile_batch(dom, cfg, keys, params, knobs)
     compile_s = time.perf_counter() - t0
     best = None
     for _ in range(repeats):
@@ -73,7 +69,7 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
     spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
     dom = spec.domain
     p1 = dom.make_params(**spec.params)
-    params = _batched_params(dom, spec.params, episodes)
+    params = batched_params(dom, spec.params, episodes)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     bel, cnt = jax.vmap(lambda k: belief_lib.initial_belief(dom, cfg, k, p1))(keys)
     table = jax.vmap(lambda _: relevance.empty_table(dom))(jnp.arange(episodes))

@@ -5,7 +5,6 @@ Bad input gives one line on stderr naming the parameter and the allowed values, 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from airec_jax.config import BELIEF_UPDATES, PLANNERS, SHAPING_MODES, ConfigError
@@ -133,7 +132,6 @@ def make_parser():
 
 
 def main(argv=None):
-    os.environ.setdefault("XLA_FLAGS", "")
     parser = make_parser()
     args = parser.parse_args(argv)
     return args.func(args)

@@ -25,7 +25,7 @@ Optional (PGS / RAGE; ``supports_relevance = True``):
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -236,20 +236,16 @@ class DomainSpec:
     description: str = ""
 
 
-def noisy_field_obs(key, fields, sizes, accuracy):
-    """Noisy reading of a worker triple (DOMAINS.md A4/B4).
+def noisy_fields(u, fields, sizes, accuracy):
+    """Noisy reading of a worker triple from 3 uniforms (DOMAINS.md A4/B4).
 
-    With probability ``accuracy`` the true fields are returned; otherwise one field,
-    chosen uniformly, is replaced by a uniform value over its whole range (possibly the
-    same). ``fields``: int32[3]; ``sizes``: static tuple of 3 ints. Returns int32[3].
-    """
-    u = jax.random.uniform(key, (3,))
-    which = jnp.minimum((u[1] * 3).astype(jnp.int32), 2)
-    sizes_a = jnp.asarray(sizes, jnp.int32)
-    value = jnp.minimum((u[2] * sizes_a[which]).astype(jnp.int32), sizes_a[which] - 1)
-    noisy = (u[0] >= accuracy)
-    replaced = fields.at[which].set(value)
-    return jnp.where(noisy, replaced, fields)
+    With probability ``accuracy`` (u[0] < accuracy) the true fields are returned;
+    otherwise one field, chosen uniformly (u[1]), is replaced by a uniform value over its
+    whole range (u[2]), possibly the same. fields: int32[3]; sizes: int32[3]."""
+    sizes = jnp.asarray(sizes, jnp.int32)
+    onehot = jnp.arange(3) == randint_from(u[1], 3)
+    value = randint_from(u[2], jnp.sum(jnp.where(onehot, sizes, 0)))
+    return jnp.where(coin(u[0], accuracy), fields, jnp.where(onehot, value, fields))
 
 
 def coin(u, p):
@@ -261,5 +257,3 @@ def randint_from(u, n):
     """Uniform integer on {0..n-1} from a uniform sample u in [0, 1)."""
     return jnp.minimum((u * n).astype(jnp.int32), n - 1)
 
-
-Factory = Callable[[], Domain]

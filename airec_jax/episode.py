@@ -164,24 +164,31 @@ def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None) -> Episode
     devices) by ``shard_map``: each device plays its own slice of episodes independently
     (no cross-device traffic inside the loop). Results equal the single-device run, since
     each episode depends only on its own key. The batch must divide evenly."""
-    import numpy as np
-    from jax.sharding import Mesh
-
-    devices = list(jax.local_devices() if devices is None else devices)
+    devices = tuple(jax.local_devices() if devices is None else devices)
     B = keys.shape[0]
     if B % len(devices):
         raise ValueError(f"episodes ({B}) must be a multiple of the device count "
                          f"({len(devices)}) to shard the batch")
     if len(devices) == 1:
         return run_batch(domain, cfg, keys, params, knobs)
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    fn = _sharded_fn(domain, cfg, mesh)
-    return fn(keys, params, knobs)
+    return _sharded_fn(domain, cfg, devices)(keys, params, knobs)
+
+
+def compile_batch(domain, cfg, keys, params, knobs):
+    """Ahead-of-time compiled batch runner ``f(keys, params, knobs)``: sharded over all
+    local devices when there are several and the batch divides evenly, else one device."""
+    devices = tuple(jax.local_devices())
+    if len(devices) > 1 and keys.shape[0] % len(devices) == 0:
+        return _sharded_fn(domain, cfg, devices).lower(keys, params, knobs).compile()
+    return run_batch.lower(domain, cfg, keys, params, knobs).compile()
 
 
 @functools.lru_cache(maxsize=None)
-def _sharded_fn(domain, cfg, mesh):
-    from jax.sharding import PartitionSpec as P
+def _sharded_fn(domain, cfg, devices):
+    import numpy as np
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    mesh = Mesh(np.asarray(devices), ("batch",))
 
     def local(keys, params, knobs):
         return run_batch.__wrapped__(domain, cfg, keys, params, knobs)

@@ -17,7 +17,7 @@ import numpy as np
 
 from airec_jax import registry
 from airec_jax.config import ConfigError, KNOB_NAMES, PlannerConfig, make_knobs
-from airec_jax.episode import _sharded_fn, batch_keys, run_batch
+from airec_jax.episode import batch_keys, compile_batch
 
 _CACHE_READY = False
 
@@ -61,6 +61,12 @@ def mean_se(x):
     return float(x.mean()), float(np.sqrt(x.var() / len(x)))
 
 
+def batched_params(dom, overrides, episodes):
+    """The domain's parameters with ``overrides``, broadcast to a leading [episodes] axis."""
+    params = dom.make_params(**overrides)
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
+
+
 def build(domain: str, setting: str | None, planner: str, sims: int, particles=None,
           **options):
     """Resolve names to (spec, PlannerConfig, knobs); ConfigError on bad input."""
@@ -88,19 +94,11 @@ def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
     enable_compilation_cache()
     dom = spec.domain
-    params = dom.make_params(**spec.params)
-    params = jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
+    params = batched_params(dom, spec.params, episodes)
     keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
 
     t0 = time.perf_counter()
-    n_dev = jax.local_device_count()
-    if n_dev > 1 and episodes % n_dev == 0:
-        # Split the episode batch over all local devices (identical results).
-        from jax.sharding import Mesh
-        mesh = Mesh(np.asarray(jax.local_devices()), ("batch",))
-        compiled = _sharded_fn(dom, cfg, mesh).lower(keys, params, knobs).compile()
-    else:
-        compiled = run_batch.lower(dom, cfg, keys, params, knobs).compile()
+    compiled = compile_batch(dom, cfg, keys, params, knobs)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(keys, params, knobs))

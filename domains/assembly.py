@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax.domain import Domain, coin, randint_from
+from airec_jax.domain import Domain, coin, noisy_fields, randint_from
 
 # Worker activity and outcome.
 NONE, WAIT, ASSEMBLE, GLUE = 0, 1, 2, 3
@@ -109,13 +109,6 @@ def _pick(v, i):
 def _put(v, i, x):
     """v with v[i] := x, as a one-hot select (no scatter)."""
     return jnp.where(jnp.arange(v.shape[0]) == i, x, v)
-
-
-def _noisy_fields(u, fields, sizes, accuracy):
-    """airec_jax.domain.noisy_field_obs on given uniforms u[0..2] instead of a key."""
-    which = randint_from(u[1], 3)
-    value = randint_from(u[2], _pick(sizes, which))
-    return jnp.where(coin(u[0], accuracy), fields, _put(fields, which, value))
 
 
 class Assembly(Domain):
@@ -283,7 +276,7 @@ class Assembly(Domain):
 
     def _perceive(self, u, f, params):
         fields = jnp.stack([f["act"], f["pose"], f["out"]])
-        g = _noisy_fields(u, fields, jnp.asarray(self._sizes), params["accuracy"])
+        g = noisy_fields(u, fields, jnp.asarray(self._sizes), params["accuracy"])
         return self.obs_index(g[0], g[1], g[2])
 
     def _inspect_container(self, u0, f, k, params):

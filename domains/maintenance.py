@@ -8,7 +8,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain, coin, randint_from
+from airec_jax.domain import Domain, coin, noisy_fields
 
 # Worker activity, pose, outcome.
 NONE, INSPECT, SCREW, REPLACE, DONE = 0, 1, 2, 3, 4
@@ -29,17 +29,6 @@ PERCEIVE = 0
 BRING_OBS = 2    # every bring returns index 2 = <NONE, BOARD, NONE> (quirk Q1)
 
 EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
-
-
-def _noisy_fields(u, fields, sizes, accuracy):
-    """DOMAINS.md A4 noise from 3 uniforms: w.p. accuracy exact, else one field (uniform)
-    replaced by a uniform value over its whole range."""
-    sizes_a = jnp.asarray(sizes, jnp.int32)
-    which = randint_from(u[1], 3)
-    size = jnp.sum(jnp.where(jnp.arange(3) == which, sizes_a, 0))
-    value = randint_from(u[2], size)
-    replaced = jnp.where(jnp.arange(3) == which, value, fields)
-    return jnp.where(u[0] >= accuracy, replaced, fields)
 
 
 def obs_index(act, pose, out):
@@ -150,7 +139,7 @@ class Maintenance(Domain):
 
     def _perceive(self, u3, f, params):
         """Noisy reading of the triple from 3 uniforms: (obs index, perceived outcome)."""
-        fields = _noisy_fields(u3, jnp.stack([f["act"], f["pose"], f["out"]]), (5, 2, 4),
+        fields = noisy_fields(u3, jnp.stack([f["act"], f["pose"], f["out"]]), (5, 2, 4),
                                params["accuracy"])
         return obs_index(fields[0], fields[1], fields[2]), fields[2]
 
