@@ -36,14 +36,21 @@ def peak_memory_mb() -> float:
 
 
 def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=100, seed=0,
-                   repeats=1, **options) -> dict:
+                   repeats=1, lanes=None, lockstep=False, **options) -> dict:
+    """Full episodes; ``lockstep=True`` times the lock-step baseline runner instead."""
     enable_compilation_cache()
     spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
     dom = spec.domain
     params = batched_params(dom, spec.params, episodes)
     keys = batch_keys(seed, np.arange(episodes))
     t0 = time.perf_counter()
-    compiled = compile_batch(dom, cfg, keys, params, knobs)
+    if lockstep:
+        from airec_jax.episode import run_batch_lockstep
+        compiled = run_batch_lockstep.lower(dom, cfg, keys, params, knobs).compile()
+        lanes_used, devices = episodes, 1
+    else:
+        compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes)
+        lanes_used, devices = compiled.lanes, len(compiled.devices)
     compile_s = time.perf_counter() - t0
     best = None
     for _ in range(repeats):
@@ -55,6 +62,8 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
     return {
         "mode": "episodes", "domain": domain, "setting": setting, "planner": planner,
         "sims": sims, "episodes": episodes, "seed": seed, "real_steps": steps,
+        "runner": "lockstep" if lockstep else "stream", "lanes_per_device": lanes_used,
+        "devices": devices,
         "wall_seconds": best, "compile_seconds": compile_s,
         "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
         "peak_memory_mb": peak_memory_mb(), "device": device_name(),
@@ -108,6 +117,10 @@ def add_command(sub, positive_int, add_planner_args, planner_options):
     p.add_argument("--mode", default="episodes", help="episodes (full batch) or search")
     p.add_argument("--repeats", type=positive_int("repeats"), default=1)
     p.add_argument("--json", default=None)
+    p.add_argument("--lockstep", action="store_true",
+                   help="time the lock-step baseline runner instead of the streaming one")
+    from airec_jax.cli import add_lanes_arg
+    add_lanes_arg(p)
 
     def run(args):
         from airec_jax.cli import _fail
@@ -117,7 +130,8 @@ def add_command(sub, positive_int, add_planner_args, planner_options):
                 raise ConfigError("--particles is not supported by bench")
             if args.mode == "episodes":
                 res = bench_episodes(args.domain, args.setting, args.planner, args.sims,
-                                     args.episodes, args.seed, args.repeats, **opts)
+                                     args.episodes, args.seed, args.repeats, args.lanes,
+                                     args.lockstep, **opts)
             elif args.mode == "search":
                 res = bench_search(args.domain, args.setting, args.planner, args.sims,
                                    args.episodes, args.seed, **opts)

@@ -41,6 +41,12 @@ def add_planner_args(p):
                    help="ablation: uniform rollouts")
 
 
+def add_lanes_arg(p):
+    p.add_argument("--lanes", type=int_arg("lanes", 1), default=None,
+                   help="search lanes per device (default: from the episode count; "
+                        "results do not depend on it)")
+
+
 def planner_options(args) -> dict:
     opts = dict(belief_update=args.belief_update, shaping_mode=args.shaping_mode,
                 exploration=args.exploration, alpha=args.alpha, tau=args.tau,
@@ -58,7 +64,7 @@ def cmd_run(args):
     try:
         res = run_cell(args.domain, args.setting, args.planner, args.sims, args.episodes,
                        args.seed, particles=args.particles, return_traces=args.traces,
-                       **planner_options(args))
+                       lanes=args.lanes, **planner_options(args))
     except ConfigError as e:
         _fail(str(e))
     print(f"{res['domain']}/{res['setting']} {res['planner']} sims={res['sims']} "
@@ -116,6 +122,7 @@ def make_parser():
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--json", default=None, help="write the summary JSON here")
     p.add_argument("--traces", action="store_true", help="include per-step traces in JSON")
+    add_lanes_arg(p)
     p.set_defaults(func=cmd_run)
 
     try:
@@ -132,6 +139,11 @@ def make_parser():
 
 
 def main(argv=None):
+    from airec_jax.runner import use_all_cpu_cores
+    try:
+        use_all_cpu_cores()
+    except ConfigError as e:
+        _fail(str(e))
     parser = make_parser()
     args = parser.parse_args(argv)
     return args.func(args)

@@ -130,12 +130,14 @@ def run_batch_reference(domain, cfg, keys, params, knobs) -> EpisodeResult:
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def run_batch(domain, cfg, keys, params, knobs) -> EpisodeResult:
-    """Run len(keys) episodes at once. params: pytree with a leading batch axis [B].
+def run_batch_lockstep(domain, cfg, keys, params, knobs) -> EpisodeResult:
+    """Run len(keys) episodes in lock step. params: pytree with a leading batch axis [B].
 
-    Explicitly batched: one loop over real steps while any episode is running, with the
-    lane-parallel search inside; finished episodes are frozen and cost no simulations.
-    Bit-identical to :func:`run_batch_reference`."""
+    One loop over real steps while any episode is running, with the lane-parallel search
+    inside: every real step waits for the slowest search of the batch and a finished
+    episode idles until the last one ends. Kept as the baseline of the streaming runner
+    (:func:`run_batch`), which it equals bit for bit, as both equal
+    :func:`run_batch_reference`."""
     T = domain.max_steps
     c0, k_steps = jax.vmap(lambda k, p: _init_carry(domain, cfg, k, p))(keys, params)
 
@@ -154,44 +156,91 @@ def run_batch(domain, cfg, keys, params, knobs) -> EpisodeResult:
     return _result(c)
 
 
+def run_batch(domain, cfg, keys, params, knobs, lanes=None, group=None) -> EpisodeResult:
+    """Run len(keys) episodes on ``lanes`` streaming search lanes (default: a few
+    episodes per lane, see :mod:`airec_jax.stream`). params: pytree with a leading [E] axis.
+    Bit-identical to :func:`run_batch_reference` for any lanes and group."""
+    from airec_jax import stream
+    E = keys.shape[0]
+    lanes = stream.default_lanes(E) if lanes is None else lanes
+    group = stream.default_group(lanes) if group is None else group
+    return stream.run_stream(domain, cfg, keys, params, knobs, lanes, group)
+
+
 def batch_keys(seed: int, indices):
     """Episode keys for the given episode indices: key_i = fold_in(PRNGKey(seed), i)."""
     return jax.vmap(lambda i: episode_key(seed, i))(jnp.asarray(indices, jnp.uint32))
 
 
-def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None) -> EpisodeResult:
-    """:func:`run_batch` with the episode batch split over ``devices`` (default: all local
-    devices) by ``shard_map``: each device plays its own slice of episodes independently
-    (no cross-device traffic inside the loop). Results equal the single-device run, since
-    each episode depends only on its own key. The batch must divide evenly."""
+def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None, lanes=None):
+    """:func:`run_batch` with the episodes split over ``devices`` (default: all local
+    devices): each device streams its own share of the episodes on ``lanes`` lanes
+    (default: chosen from its share), with no cross-device traffic inside the loop.
+    Results equal the single-device run, since each episode depends only on its own key."""
+    return compile_batch(domain, cfg, keys, params, knobs, lanes=lanes, devices=devices)(
+        keys, params, knobs)
+
+
+class CompiledBatch:
+    """An ahead-of-time compiled runner ``f(keys, params, knobs) -> EpisodeResult`` for
+    one episode count. With several devices the episodes are padded to a multiple of the
+    device count (the padding episodes are played and dropped), then sharded."""
+
+    def __init__(self, compiled, episodes, padded, devices, lanes):
+        self._compiled, self.episodes, self.padded = compiled, episodes, padded
+        self.devices, self.lanes = devices, lanes
+
+    def __call__(self, keys, params, knobs):
+        if keys.shape[0] != self.episodes:
+            raise ValueError(f"compiled for {self.episodes} episodes, got {keys.shape[0]}")
+        keys, params = _pad(keys, params, self.padded)
+        res = self._compiled(keys, params, knobs)
+        if self.padded == self.episodes:
+            return res
+        return jax.tree.map(lambda x: x[:self.episodes], res)
+
+
+def _pad(keys, params, padded):
+    extra = padded - keys.shape[0]
+    if extra == 0:
+        return keys, params
+    rep = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+    return rep(keys), jax.tree.map(rep, params)
+
+
+def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
+    """Compile the streaming runner for len(keys) episodes, sharded over ``devices``
+    (default: all local devices; one device when there is one or the batch is a single
+    episode). ``lanes`` is per device. Returns a :class:`CompiledBatch`."""
+    from airec_jax import stream
     devices = tuple(jax.local_devices() if devices is None else devices)
-    B = keys.shape[0]
-    if B % len(devices):
-        raise ValueError(f"episodes ({B}) must be a multiple of the device count "
-                         f"({len(devices)}) to shard the batch")
-    if len(devices) == 1:
-        return run_batch(domain, cfg, keys, params, knobs)
-    return _sharded_fn(domain, cfg, devices)(keys, params, knobs)
-
-
-def compile_batch(domain, cfg, keys, params, knobs):
-    """Ahead-of-time compiled batch runner ``f(keys, params, knobs)``: sharded over all
-    local devices when there are several and the batch divides evenly, else one device."""
-    devices = tuple(jax.local_devices())
-    if len(devices) > 1 and keys.shape[0] % len(devices) == 0:
-        return _sharded_fn(domain, cfg, devices).lower(keys, params, knobs).compile()
-    return run_batch.lower(domain, cfg, keys, params, knobs).compile()
+    E = keys.shape[0]
+    n = max(1, min(len(devices), E))
+    devices = devices[:n]
+    padded = -(-E // n) * n
+    per_dev = padded // n
+    lanes = stream.default_lanes(per_dev) if lanes is None else min(lanes, per_dev)
+    group = stream.default_group(lanes)
+    pk, pp = _pad(keys, params, padded)
+    if n == 1:
+        fn = jax.jit(lambda k, p, kn: stream.run_stream.__wrapped__(
+            domain, cfg, k, p, kn, lanes, group))
+    else:
+        fn = _sharded_fn(domain, cfg, devices, lanes, group)
+    return CompiledBatch(fn.lower(pk, pp, knobs).compile(), E, padded, devices, lanes)
 
 
 @functools.lru_cache(maxsize=None)
-def _sharded_fn(domain, cfg, devices):
+def _sharded_fn(domain, cfg, devices, lanes, group):
     import numpy as np
     from jax.sharding import Mesh, PartitionSpec as P
+
+    from airec_jax import stream
 
     mesh = Mesh(np.asarray(devices), ("batch",))
 
     def local(keys, params, knobs):
-        return run_batch.__wrapped__(domain, cfg, keys, params, knobs)
+        return stream.run_stream.__wrapped__(domain, cfg, keys, params, knobs, lanes, group)
 
     return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(P("batch"), P("batch"), P()),
                                  out_specs=P("batch"), check_vma=False))

@@ -49,21 +49,26 @@ class Lane:
     d1_valid: chex.Array
 
 
-def _start(domain, D, key, belief, count, sim):
-    """The lane state at the start of simulation ``sim`` (as search.search draws it)."""
+HEAD = 16   # path entries always backed up (see Engine.backup)
+PATH_FIELDS = ("path_node", "path_action", "path_prefix", "path_reward")
+
+
+def _start(domain, key, belief, count, sim, paths):
+    """The lane state at the start of simulation ``sim`` (as search.search draws it).
+
+    ``paths`` (the four [D] path arrays) are carried over, not cleared: only the first
+    ``tree_len`` entries are ever read, and clearing them would cost O(D) per step."""
     S = domain.state_size
     k_part, k_sim = jax.random.split(jax.random.fold_in(key, sim))
     idx = jax.random.randint(k_part, (), 0, count)
     return Lane(
         sim=sim, k_sim=k_sim, in_tree=jnp.bool_(True), node=jnp.int32(ROOT),
         state=belief[idx], depth=jnp.int32(0), tree_len=jnp.int32(0),
-        path_node=jnp.zeros((D,), jnp.int32), path_action=jnp.zeros((D,), jnp.int32),
-        path_prefix=jnp.zeros((D,), jnp.float32), acc=jnp.float32(0.0),
-        path_reward=jnp.zeros((D,), jnp.float32),
-        term=jnp.bool_(False),
+        acc=jnp.float32(0.0), term=jnp.bool_(False),
         ret=jnp.float32(0.0), disc=jnp.float32(1.0), create=jnp.bool_(False),
         slot=jnp.int32(0), key=jnp.int32(0), d1_state=jnp.zeros((S,), jnp.int32),
-        d1_action=jnp.int32(0), d1_obs=jnp.int32(0), d1_valid=jnp.bool_(False))
+        d1_action=jnp.int32(0), d1_obs=jnp.int32(0), d1_valid=jnp.bool_(False),
+        **dict(zip(PATH_FIELDS, paths)))
 
 
 def _advance(domain, cfg, knobs, D, g, gf, params, tree, lane: Lane):
@@ -92,12 +97,7 @@ def _advance(domain, cfg, knobs, D, g, gf, params, tree, lane: Lane):
         node=jnp.where(t, nxt, node),
         in_tree=t & (nxt != EMPTY),
         tree_len=lane.tree_len + t.astype(jnp.int32),
-        path_node=jnp.where(t, lane.path_node.at[depth].set(node), lane.path_node),
-        path_action=jnp.where(t, lane.path_action.at[depth].set(a), lane.path_action),
-        path_prefix=jnp.where(t, lane.path_prefix.at[depth].set(lane.acc), lane.path_prefix),
         acc=jnp.where(t, lane.acc + g[depth] * r, lane.acc),
-        path_reward=(jnp.where(t, lane.path_reward.at[depth].set(r), lane.path_reward)
-                     if cfg.use_ire else lane.path_reward),
         ret=jnp.where(t, lane.ret, lane.ret + lane.disc * r),
         disc=jnp.where(t, lane.disc, lane.disc * domain.discount),
         create=lane.create | create,
@@ -108,49 +108,108 @@ def _advance(domain, cfg, knobs, D, g, gf, params, tree, lane: Lane):
         d1_valid=lane.d1_valid | d1,
     )
     ends = term | (new_depth >= D)
-    return lane2, ends
+    # The path entry of a tree step, written by the caller with one scatter per array.
+    return lane2, ends, (node, a, lane.acc, r)
 
 
-def search_lanes(domain, cfg, knobs, params, keys, belief, count, table, active):
-    """B searches at once. All inputs carry a leading [B] axis (knobs are shared).
+class Engine:
+    """The pieces of the lane-parallel search, shared by :func:`search_lanes` (one search
+    per lane) and the streaming episode runner (:mod:`airec_jax.stream`), whose lanes
+    also play their real steps and draw new episodes inside the same loop.
 
-    belief: int32[B, C, S]; count: int32[B] (>= 1); table: (float32[B, E], float32[B, E]);
-    active: bool[B] lanes to search (inactive lanes return an untouched empty tree).
-    Returns a SearchOutput with a leading [B] axis.
-    """
-    N = cfg.num_simulations
-    A, S = domain.num_actions, domain.state_size
-    D = cfg.depth(domain.discount)
-    capacity = N + 1
-    tree_lib.check_key_space(capacity, A, domain.num_obs)
-    B = keys.shape[0]
-    entry_of = jnp.asarray(relevance.entry_of_action(domain)) if cfg.use_ire else None
-    lane_ids = jnp.arange(B)
+    All arrays carry a leading [B] lane axis; knobs are shared by the lanes."""
 
-    g = power_table(domain.discount, D)
-    gf = power_table(knobs["gamma_f"], D)
-    E = table[0].shape[1]
-    H = tree_lib.hash_slots(capacity)
+    def __init__(self, domain, cfg, knobs, B):
+        self.domain, self.cfg, self.knobs, self.B = domain, cfg, knobs, B
+        self.N = cfg.num_simulations
+        self.D = cfg.depth(domain.discount)
+        self.capacity = self.N + 1
+        tree_lib.check_key_space(self.capacity, domain.num_actions, domain.num_obs)
+        self.H = tree_lib.hash_slots(self.capacity)
+        self.g = power_table(domain.discount, self.D)
+        self.gf = power_table(knobs["gamma_f"], self.D)
+        self.entry_of = jnp.asarray(relevance.entry_of_action(domain)) if cfg.use_ire else None
+        self.lane_ids = jnp.arange(B)
 
-    def backup(tree, table, pend):
-        """Apply the finished simulations' backups (masked scatters, in place)."""
+    def empty_trees(self, n=None):
+        A = self.domain.num_actions
+        return jax.vmap(lambda _: tree_lib.empty_tree(self.capacity, A))(
+            jnp.arange(self.B if n is None else n))
+
+    def empty_outs(self):
+        B, N, S = self.B, self.N, self.domain.state_size
+        return (jnp.zeros((B, N), jnp.int32), jnp.zeros((B, N), jnp.int32),
+                jnp.zeros((B, N, S), jnp.int32), jnp.zeros((B, N), bool))
+
+    def start(self, keys, belief, count, sim, paths=None):
+        """Lane states at the start of simulation ``sim`` [B] (N = parked); ``paths``
+        (four [B, D] arrays) are kept, zeros if None."""
+        if paths is None:
+            D, n = self.D, keys.shape[0]
+            paths = (jnp.zeros((n, D), jnp.int32), jnp.zeros((n, D), jnp.int32),
+                     jnp.zeros((n, D), jnp.float32), jnp.zeros((n, D), jnp.float32))
+        return jax.vmap(lambda k, b, c, s, p: _start(self.domain, k, b, c, s, p))(
+            keys, belief, count, sim, paths)
+
+    def backup(self, tree, table, pend, head_only=False):
+        """Apply the finished simulations' backups (masked scatters, in place).
+
+        A scatter costs per update, dropped or not, and tree paths are short, so the
+        inner loop (:meth:`run`) backs up only the first ``HEAD`` path entries and leaves
+        the loop when a path is longer; the full [B, D] backup happens outside it."""
         rows, acts, G, ins, slot, key, ent, F = pend
-        bidx = jnp.broadcast_to(lane_ids[:, None], rows.shape)
+        lane_ids = self.lane_ids
+        hi = min(self.D, HEAD) if head_only else self.D
+        r, a = rows[:, :hi], acts[:, :hi]
+        bidx = jnp.broadcast_to(lane_ids[:, None], r.shape)
         tree = tree.replace(
-            node_visits=tree.node_visits.at[bidx, rows].add(1, mode="drop"),
-            child_visits=tree.child_visits.at[bidx, rows, acts].add(1, mode="drop"),
-            child_value=tree.child_value.at[bidx, rows, acts].add(G, mode="drop"),
+            node_visits=tree.node_visits.at[bidx, r].add(1, mode="drop"),
+            child_visits=tree.child_visits.at[bidx, r, a].add(1, mode="drop"),
+            child_value=tree.child_value.at[bidx, r, a].add(G[:, :hi], mode="drop"),
             hash_keys=tree.hash_keys.at[lane_ids, slot].set(key, mode="drop"),
             hash_vals=tree.hash_vals.at[lane_ids, slot].set(tree.num_nodes, mode="drop"),
-            num_nodes=tree.num_nodes + ins.astype(jnp.int32),
-        )
-        if cfg.use_ire:
-            table = (table[0].at[bidx, ent].add(1.0, mode="drop"),
-                     table[1].at[bidx, ent].add(F, mode="drop"))
+            num_nodes=tree.num_nodes + ins.astype(jnp.int32))
+        if self.cfg.use_ire:
+            e = ent[:, :hi]
+            table = (table[0].at[bidx, e].add(1.0, mode="drop"),
+                     table[1].at[bidx, e].add(F[:, :hi], mode="drop"))
         return tree, table
 
-    def pending(lanes, ends):
+    def long_pending(self, pend):
+        """Some pending path is longer than the inner loop backs up."""
+        if self.D <= HEAD:
+            return jnp.bool_(False)
+        return jnp.any(pend[0][:, HEAD:] < self.capacity)
+
+    def run(self, tree, lanes, outs, table, params, keys, belief, count, stop):
+        """Step the lanes until ``stop(lanes)``; every backup applied on return.
+
+        Two nested loops and no ``cond``: a ``lax.cond`` that passes the tree through
+        one branch makes XLA copy the whole tree every iteration. The inner loop applies
+        head-only backups and exits early on a long path; the outer one applies it in
+        full. belief, count, keys and params are loop-invariant here."""
+        def inner(c):
+            tree, lanes, outs, table, pend = c
+            # The previous iteration's backups land first, so this iteration's reads see
+            # them (the sequential order) and the scatters can update the tree in place.
+            tree, table = self.backup(tree, table, pend, head_only=True)
+            lanes, outs, pend = self.step(tree, lanes, outs, params, keys, belief, count)
+            return tree, lanes, outs, table, pend
+
+        def outer(c):
+            c = jax.lax.while_loop(
+                lambda c: ~stop(c[1]) & ~self.long_pending(c[4]), inner, c)
+            tree, lanes, outs, table, pend = c
+            tree, table = self.backup(tree, table, pend)
+            return tree, lanes, outs, table, self.no_pending(lanes)
+
+        c = jax.lax.while_loop(lambda c: ~stop(c[1]), outer,
+                               (tree, lanes, outs, table, self.no_pending(lanes)))
+        return c[:4]
+
+    def pending(self, lanes, ends):
         """What the lanes that just ended must back up (nothing for the others)."""
+        D, g, capacity = self.D, self.g, self.capacity
         L = lanes.tree_len
         # ret only accumulates rollout steps, so it is the tail whenever the lane left the
         # tree (0 if it left on a terminal tree step); a lane still in the tree ended on a
@@ -161,57 +220,76 @@ def search_lanes(domain, cfg, knobs, params, keys, belief, count, table, active)
         valid = (jnp.arange(D)[None, :] < L[:, None]) & ends[:, None]
         rows = jnp.where(valid, lanes.path_node, capacity)     # out of range -> dropped
         ins = ends & lanes.create
-        slot = jnp.where(ins, lanes.slot, H)
-        if cfg.use_ire:
+        slot = jnp.where(ins, lanes.slot, self.H)
+        if self.cfg.use_ire:
             # F_t = r_t + gamma_f F_{t+1} over tree steps; rollouts contribute nothing; a
             # terminal tree step passes its reward up but updates no entry.
-            F = jax.vmap(discounted_suffix, in_axes=(0, 0, None))(lanes.path_reward, L, gf)
+            F = jax.vmap(discounted_suffix, in_axes=(0, 0, None))(lanes.path_reward, L, self.gf)
             tree_term = lanes.term & (L == lanes.depth)      # the last step was a tree step
             last = jnp.arange(D)[None, :] == (L - 1)[:, None]
             upd = valid & ~(last & tree_term[:, None])
-            ent = jnp.where(upd, entry_of[lanes.path_action], -1)
-            ent = jnp.where(ent >= 0, ent, E)
+            ent = jnp.where(upd, self.entry_of[lanes.path_action], -1)
+            ent = jnp.where(ent >= 0, ent, len(self.domain.entry_action))
         else:
             F, ent = G, rows
         return rows, lanes.path_action, G, ins, slot, lanes.key, ent, F
 
-    tree0 = jax.vmap(lambda _: tree_lib.empty_tree(capacity, A))(lane_ids)
-    start = jax.vmap(lambda k, b, c, s: _start(domain, D, k, b, c, s))
-    lanes0 = start(keys, belief, count, jnp.where(active, 0, N).astype(jnp.int32))
-    outs0 = (jnp.zeros((B, N), jnp.int32), jnp.zeros((B, N), jnp.int32),
-             jnp.zeros((B, N, S), jnp.int32), jnp.zeros((B, N), bool))
-    pend0 = pending(lanes0, jnp.zeros((B,), bool))
+    def no_pending(self, lanes):
+        return self.pending(lanes, jnp.zeros((self.B,), bool))
 
-    def cond(c):
-        return jnp.any(c[1].sim < N)
-
-    def body(c):
-        tree, lanes, outs, table, pend = c
-        # The previous iteration's backups land first, so this iteration's reads see
-        # them (the sequential order) and the scatters can update the tree in place.
-        tree, table = backup(tree, table, pend)
+    def step(self, tree, lanes, outs, params, keys, belief, count):
+        """Advance every running lane by one robot step; lanes whose simulation ended
+        record their depth-1 outputs and start the next one (or park at N).
+        Returns (lanes, outs, pend): pend must be backed up before the tree is read."""
+        B, N = self.B, self.N
+        lane_ids = self.lane_ids
         running = lanes.sim < N
-        lanes2, ends = jax.vmap(
-            lambda p, t, l: _advance(domain, cfg, knobs, D, g, gf, p, t, l))(
-                params, tree, lanes)
+        lanes2, ends, (node, a, acc, r) = jax.vmap(
+            lambda p, t, l: _advance(self.domain, self.cfg, self.knobs, self.D, self.g,
+                                     self.gf, p, t, l))(params, tree, lanes)
         ends = running & ends
-        lanes2 = jax.tree.map(lambda new, old: jnp.where(
-            running.reshape((B,) + (1,) * (new.ndim - 1)), new, old), lanes2, lanes)
-        pend = pending(lanes2, ends)
+        lanes2 = _where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
+        # Tree steps append to the path: one B-element scatter per array, not a [B, D]
+        # select (which cost O(D) per robot step).
+        d = jnp.where(running & lanes.in_tree, lanes.depth, self.D)
+        put = lambda arr, v: arr.at[lane_ids, d].set(v, mode="drop")
+        lanes2 = lanes2.replace(
+            path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
+            path_prefix=put(lanes.path_prefix, acc),
+            path_reward=put(lanes.path_reward, r) if self.cfg.use_ire else lanes.path_reward)
+        pend = self.pending(lanes2, ends)
         i = jnp.where(ends, lanes2.sim, N)
         d1a, d1o, d1s, d1v = outs
         outs = (d1a.at[lane_ids, i].set(lanes2.d1_action, mode="drop"),
                 d1o.at[lane_ids, i].set(lanes2.d1_obs, mode="drop"),
                 d1s.at[lane_ids, i].set(lanes2.d1_state, mode="drop"),
                 d1v.at[lane_ids, i].set(lanes2.d1_valid, mode="drop"))
-        # Lanes that ended start their next simulation (or park at N).
-        nxt = start(keys, belief, count, jnp.where(ends, lanes2.sim + 1, lanes2.sim))
-        lanes2 = jax.tree.map(lambda new, old: jnp.where(
-            ends.reshape((B,) + (1,) * (new.ndim - 1)), new, old), nxt, lanes2)
-        return tree, lanes2, outs, table, pend
+        nxt = self.start(keys, belief, count, jnp.where(ends, lanes2.sim + 1, lanes2.sim),
+                         tuple(getattr(lanes2, f) for f in PATH_FIELDS))
+        return _where_lanes(ends, nxt, lanes2, skip=PATH_FIELDS), outs, pend
 
-    tree, _, outs, table, pend = jax.lax.while_loop(
-        cond, body, (tree0, lanes0, outs0, table, pend0))
-    tree, table = backup(tree, table, pend)
+
+def _where_lanes(mask, new, old, skip=()):
+    """Per-lane select of two pytrees with a leading [B] axis (Lane fields named in
+    ``skip`` are taken from ``new`` unselected)."""
+    sel = lambda n, o: jnp.where(mask.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
+    if skip:
+        return new.replace(**{f: sel(getattr(new, f), getattr(old, f))
+                              for f in new.keys() if f not in skip})
+    return jax.tree.map(sel, new, old)
+
+
+def search_lanes(domain, cfg, knobs, params, keys, belief, count, table, active):
+    """B searches at once. All inputs carry a leading [B] axis (knobs are shared).
+
+    belief: int32[B, C, S]; count: int32[B] (>= 1); table: (float32[B, E], float32[B, E]);
+    active: bool[B] lanes to search (inactive lanes return an untouched empty tree).
+    Returns a SearchOutput with a leading [B] axis.
+    """
+    eng = Engine(domain, cfg, knobs, keys.shape[0])
+    N = eng.N
+    lanes0 = eng.start(keys, belief, count, jnp.where(active, 0, N).astype(jnp.int32))
+    tree, _, outs, table = eng.run(eng.empty_trees(), lanes0, eng.empty_outs(), table, params,
+                                   keys, belief, count, lambda l: jnp.all(l.sim >= N))
     return SearchOutput(tree=tree, d1_action=outs[0], d1_obs=outs[1], d1_state=outs[2],
                         d1_valid=outs[3], table=table)

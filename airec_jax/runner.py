@@ -37,6 +37,20 @@ def enable_compilation_cache(path: str | None = None) -> None:
     _CACHE_READY = True
 
 
+def use_all_cpu_cores() -> None:
+    """Expose each CPU core as a JAX host device (unless XLA_FLAGS already sets a count),
+    so the episode batch is sharded over the cores: one XLA CPU computation runs its
+    loop on one core. Must run before JAX initialises its backends; a no-op on GPU runs
+    (only the CPU platform reads the flag). ``AIREC_CPU_DEVICES=N`` overrides the count."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    n = os.environ.get("AIREC_CPU_DEVICES") or str(os.cpu_count() or 1)
+    if not n.isdigit() or int(n) < 1:
+        raise ConfigError(f"AIREC_CPU_DEVICES must be a positive integer, got {n!r}")
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def git_commit() -> str:
     try:
         here = os.path.dirname(os.path.abspath(__file__))
@@ -85,12 +99,19 @@ def build(domain: str, setting: str | None, planner: str, sims: int, particles=N
 
 def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
              sims: int = 1024, episodes: int = 100, seed: int = 0, particles=None,
-             first_episode: int = 0, return_traces: bool = False, **options) -> dict:
-    """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict."""
+             first_episode: int = 0, return_traces: bool = False, lanes=None,
+             **options) -> dict:
+    """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict.
+
+    ``lanes``: search lanes per device (default: chosen from the episode count); the
+    results do not depend on it."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes <= 0:
         raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    if lanes is not None and (isinstance(lanes, bool) or not isinstance(lanes, int)
+                              or lanes <= 0):
+        raise ConfigError(f"lanes must be a positive integer, got {lanes!r}")
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
     enable_compilation_cache()
     dom = spec.domain
@@ -98,7 +119,7 @@ def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
     keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
 
     t0 = time.perf_counter()
-    compiled = compile_batch(dom, cfg, keys, params, knobs)
+    compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(keys, params, knobs))
@@ -124,6 +145,7 @@ def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
         "episode_steps": [int(x) for x in steps],
         "wall_seconds": wall, "compile_seconds": compile_s,
         "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
+        "lanes_per_device": compiled.lanes, "devices": len(compiled.devices),
         "config": dataclasses.asdict(cfg),
         "knobs": {k: float(v) for k, v in knobs.items()},
         "params": {k: float(v) for k, v in dom.make_params(**spec.params).items()},

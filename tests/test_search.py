@@ -6,7 +6,7 @@ import pytest
 
 from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch, run_batch_reference
+from airec_jax.episode import batch_keys, run_batch, run_batch_lockstep, run_batch_reference
 
 MAINT = registry.get("maintenance").domain
 TIGER = registry.get("tiger").domain
@@ -118,15 +118,21 @@ def test_episode_determinism_alone_and_in_batch():
 
 @pytest.mark.parametrize("planner", ["pomcp", "rage"])
 def test_lane_search_equals_reference(planner):
-    # The fast lane-parallel runner must be bit-identical to the sequential reference.
+    # The fast runners (lock step, and streaming with any lane count and group size)
+    # must be bit-identical to the sequential reference.
     cfg = PlannerConfig(planner=planner, num_simulations=24)
-    p = jax.tree.map(lambda x: jnp.broadcast_to(x, (6,)), MAINT.make_params())
-    keys, knobs = batch_keys(11, np.arange(6)), make_knobs(MAINT)
-    fast = run_batch(MAINT, cfg, keys, p, knobs)
+    p = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,)), MAINT.make_params())
+    keys, knobs = batch_keys(11, np.arange(7)), make_knobs(MAINT)
     ref = run_batch_reference(MAINT, cfg, keys, p, knobs)
-    for field in ("discounted_return", "actions", "observations", "steps", "belief_empty"):
-        np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
-                                      np.asarray(getattr(ref, field)))
+    runs = {"lockstep": run_batch_lockstep(MAINT, cfg, keys, p, knobs)}
+    for lanes, group in ((1, 1), (3, 2), (7, 4), (9, 1)):
+        runs[f"stream L={lanes} K={group}"] = run_batch(MAINT, cfg, keys, p, knobs,
+                                                       lanes, group)
+    for name, fast in runs.items():
+        for field in ("discounted_return", "undiscounted_return", "actions", "observations",
+                      "rewards", "activity", "steps", "terminal", "belief_empty"):
+            np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                          np.asarray(getattr(ref, field)), err_msg=name)
 
 
 def test_trace_is_consistent_with_returns():

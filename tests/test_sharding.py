@@ -13,11 +13,12 @@ from airec_jax.runner import run_cell
 assert jax.device_count() == 2, jax.devices()
 dom = registry.get("maintenance").domain
 cfg = PlannerConfig(planner="rage", num_simulations=16)
-params = jax.tree.map(lambda x: jnp.broadcast_to(x, (6,)), dom.make_params())
-keys, knobs = batch_keys(5, np.arange(6)), make_knobs(dom)
+# 7 episodes: padded to 8 for the two devices, the padding dropped.
+params = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,)), dom.make_params())
+keys, knobs = batch_keys(5, np.arange(7)), make_knobs(dom)
 a = run_batch(dom, cfg, keys, params, knobs)
-b = run_batch_sharded(dom, cfg, keys, params, knobs)
-assert len(b.discounted_return.sharding.device_set) == 2
+b = run_batch_sharded(dom, cfg, keys, params, knobs, lanes=2)
+assert b.discounted_return.shape == (7,)
 same = all(np.array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
            for f in ("discounted_return", "actions", "observations", "steps"))
 cell = run_cell("tiger", None, "pomcp", 16, 4, 0)
