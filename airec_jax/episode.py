@@ -219,7 +219,8 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
     devices = devices[:n]
     padded = -(-E // n) * n
     per_dev = padded // n
-    lanes = stream.default_lanes(per_dev) if lanes is None else min(lanes, per_dev)
+    lanes = (stream.default_lanes(per_dev, devices[0].platform) if lanes is None
+             else min(lanes, per_dev))
     group = stream.default_group(lanes)
     pk, pp = _pad(keys, params, padded)
     if n == 1:

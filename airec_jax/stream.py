@@ -31,10 +31,15 @@ _RESULT_FIELDS = ("t", "done", "fallback", "disc_ret", "undisc_ret", "actions",
                   "observations", "rewards", "activity")
 
 
-def default_lanes(episodes: int) -> int:
-    """Lanes for a run of ``episodes``: a few episodes per lane balances the lanes' work
-    (the loop ends with the last episode), while wide lanes amortise the loop overhead."""
-    return max(1, min(episodes, 64))
+def default_lanes(episodes: int, platform: str | None = None) -> int:
+    """Lanes for ``episodes`` on one device. On a CPU a lane step is scalar work, so wide
+    lanes buy little and cost cache (measured, Maintenance 1024 sims, 50 episodes per core:
+    4 lanes 73k, 8 lanes 74k, 16 lanes 62k, 25 lanes 48k sims/s); 8 also keeps several
+    episodes per lane, which balances the lanes' work. An accelerator needs width: one lane
+    per episode."""
+    platform = platform or jax.default_backend()
+    cap = 8 if platform == "cpu" else episodes
+    return max(1, min(episodes, cap))
 
 
 def default_group(lanes: int) -> int:

@@ -10,7 +10,8 @@ After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 
 The executor is pluggable: ``run_sweep(cells, out, executor=f)`` where ``f(cell)``
 returns run_cell's summary dict; an executor object with an ``imap(cells)`` method that
-yields ``(cell, summary)`` pairs in any order (e.g. a process pool or ray) is used as is.
+yields ``(cell, summary)`` pairs in any order (e.g. a process pool, or
+:class:`airec_jax.ray_executor.RayExecutor` for ``--executor ray``) is used as is.
 """
 from __future__ import annotations
 

@@ -3,6 +3,7 @@
     airec sweep CONFIG.toml [--out DIR] [--max-sims N] [--episodes E] [--seed S]
     airec sweep --preset paper|quick|smoke [--out DIR] [--max-sims N] [--episodes E]
                 [--pgs | --no-pgs] [--seed S]
+    airec sweep ... --executor local|ray [--ray-address ADDR]
     airec plot RESULTS_DIR [--paper PATH/paper_results.json]
 
 Imports stay light here (no jax) so that ``airec --help`` is fast.
@@ -12,6 +13,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+
+
+EXECUTORS = ("local", "ray")
 
 
 def _fail(msg, code=2):
@@ -42,6 +46,13 @@ def add_commands(sub, positive_int):
     p.add_argument("--dry-run", action="store_true",
                    help="validate and list the cells and their state; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--executor", default="local",
+                   help=f"where cells run: {', '.join(EXECUTORS)} (default local: one "
+                        "after another in this process; ray: one Ray task per cell, "
+                        "needs the 'ray' extra)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="--executor ray: cluster address ('auto', 'ray://host:10001'); "
+                        "default: start a local Ray instance")
     p.set_defaults(func=cmd_sweep, _parser=p)
 
     q = sub.add_parser("plot", help="figures and Table 1 from a results folder",
@@ -53,6 +64,23 @@ def add_commands(sub, positive_int):
                         "from the repo root or the current folder)")
     q.add_argument("--no-paper", action="store_true", help="do not draw the paper's values")
     q.set_defaults(func=cmd_plot, _parser=q)
+
+
+def make_executor(args, create=True):
+    """The executor named by --executor (None: run_sweep's local default); ConfigError on
+    a bad name, a stray --ray-address or (when ``create``) a missing Ray."""
+    from airec_jax.config import ConfigError
+    name = getattr(args, "executor", "local")
+    address = getattr(args, "ray_address", None)
+    if name not in EXECUTORS:
+        raise ConfigError(f"--executor: unknown executor {name!r}; allowed: "
+                          f"{', '.join(EXECUTORS)}")
+    if address is not None and name != "ray":
+        raise ConfigError("--ray-address applies to --executor ray")
+    if name == "local" or not create:
+        return None
+    from airec_jax.ray_executor import RayExecutor
+    return RayExecutor(address=address)
 
 
 def resolve(args):
@@ -88,6 +116,7 @@ def cmd_sweep(args):
     enable_compilation_cache()          # before anything touches jax
     try:
         cells, config, out, source = resolve(args)
+        executor = make_executor(args, create=not args.dry_run)
     except ConfigError as e:
         _fail(str(e))
     from airec_jax import sweep
@@ -98,7 +127,8 @@ def cmd_sweep(args):
         print(f"{len(cells)} cell(s) -> {out}")
         return 0
     try:
-        sweep.run_sweep(cells, out, config=config, progress=not args.no_progress)
+        sweep.run_sweep(cells, out, executor=executor, config=config,
+                        progress=not args.no_progress)
     except ConfigError as e:
         _fail(str(e))
     except sweep.SweepFailed as e:

@@ -5,7 +5,10 @@
   python scripts/benchmark.py --quick         # smaller budgets (a few minutes)
   python scripts/benchmark.py --json results/bench/cpu.json
 
-Part 1: Maintenance and Assembly, POMCP, 1024 sims, with 1, 16 and 100 episodes batched.
+Part 1: Maintenance, Assembly and RockSample(7,8), POMCP, 1024 sims, with 1, 16 and 100
+        episodes batched (the streaming runner, sharded over all CPU cores), and for
+        Maintenance the lock-step runner on one device at 100 episodes as the baseline of
+        the same run (on Assembly and RockSample it takes many minutes).
 Part 2: one search from the initial belief at 1024 ... 131072 sims: seconds per simulation
         (must stay flat; the 131072/1024 ratio is printed).
 Part 3: PGS and RAGE vs POMCP at 1024 sims, 100 episodes (Maintenance).
@@ -15,6 +18,10 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+
+use_all_cpu_cores()       # before JAX starts its backends
 
 from airec_jax.bench import bench_episodes, bench_search  # noqa: E402
 from airec_jax.io import write_json_atomic  # noqa: E402
@@ -26,7 +33,7 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3")
-    ap.add_argument("--domains", default="maintenance,assembly",
+    ap.add_argument("--domains", default="maintenance,assembly,rocksample",
                     help="domains for parts 1 and 2 (comma list)")
     args = ap.parse_args()
     skip = set(args.skip.split(",")) - {""}
@@ -36,10 +43,14 @@ def main():
     if "1" not in skip:
         print(f"== Part 1: POMCP, {sims} sims, episodes batched ==")
         for domain in domains:
-            for b in (1, 16, 100):
-                r = bench_episodes(domain, None, "pomcp", sims, b)
+            runs = [(1, False), (16, False), (100, False)]
+            if domain == "maintenance":
+                runs.append((100, True))
+            for b, lockstep in runs:
+                r = bench_episodes(domain, None, "pomcp", sims, b, lockstep=lockstep)
                 rows.append(r)
-                print(f"{domain:12s} B={b:4d}  {r['sims_per_second']:10.0f} sims/s  "
+                print(f"{domain:12s} B={b:4d} {r['runner']:8s} {r['devices']} dev x "
+                      f"{r['lanes_per_device']:3d} lanes  {r['sims_per_second']:10.0f} sims/s  "
                       f"{r['episodes_per_second']:7.2f} episodes/s  compile "
                       f"{r['compile_seconds']:.1f} s", flush=True)
     if "2" not in skip:
