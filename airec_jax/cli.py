@@ -36,6 +36,8 @@ def add_planner_args(p):
     p.add_argument("--n-power", type=float, default=None, help="IRE power (2)")
     p.add_argument("--shaping-discount", type=float, default=None,
                    help="gamma_phi of --shaping-mode exact (1)")
+    p.add_argument("--parallel-sims", type=int_arg("parallel-sims", 1), default=1,
+                   help="W simulations per tree at once (virtual visits); 1 = sequential")
     p.add_argument("--no-shaping", action="store_true", help="ablation: switch shaping off")
     p.add_argument("--no-pgs-rollout", action="store_true",
                    help="ablation: uniform rollouts")
@@ -52,6 +54,8 @@ def planner_options(args) -> dict:
                 exploration=args.exploration, alpha=args.alpha, tau=args.tau,
                 gamma_f=args.gamma_f, kappa=args.kappa, n_power=args.n_power,
                 shaping_discount=args.shaping_discount)
+    if args.parallel_sims != 1:
+        opts["parallel_sims"] = args.parallel_sims
     if args.no_shaping:
         opts["shaping"] = False
     if args.no_pgs_rollout:

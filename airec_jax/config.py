@@ -39,6 +39,9 @@ class PlannerConfig:
     expand_after: a child belief node is created once its action node has been visited
       this many times before (the model: 1, so a first visit never creates a child, Q21;
       0 = create on the first visit, as in Silver & Veness's POMCP).
+    parallel_sims: W simulations of each tree run at once (wave-parallel search with
+      virtual visits, :mod:`airec_jax.lane_search`); 1 = the sequential algorithm
+      exactly. W > 1 changes the search (results depend on W), and fills wide hardware.
     """
     planner: str = "pomcp"
     num_simulations: int = 1024
@@ -52,6 +55,7 @@ class PlannerConfig:
     rejection_rounds: int = 8
     max_depth: Optional[int] = None
     expand_after: int = 1
+    parallel_sims: int = 1
 
     def __post_init__(self):
         check_choice("planner", self.planner, PLANNERS)
@@ -62,6 +66,10 @@ class PlannerConfig:
             check_positive_int("num_particles", self.num_particles)
         check_positive_int("transform_attempts", self.transform_attempts)
         check_positive_int("rejection_rounds", self.rejection_rounds)
+        check_positive_int("parallel_sims", self.parallel_sims)
+        if self.parallel_sims > self.num_simulations:
+            raise ConfigError(f"parallel_sims must be at most num_simulations "
+                              f"({self.num_simulations}), got {self.parallel_sims}")
         if isinstance(self.expand_after, bool) or not isinstance(self.expand_after, int) \
                 or self.expand_after < 0:
             raise ConfigError(f"expand_after must be a non-negative integer, got "

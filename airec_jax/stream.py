@@ -73,17 +73,18 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
     lp0 = _take(params, first)
     sk0 = jax.vmap(_step_keys)(k_steps0, c0["t"])
     lanes0 = eng.start(sk0[:, 0], c0["belief"], jnp.maximum(c0["count"], 1),
-                       jnp.where(ep0 < E, 0, N).astype(jnp.int32))
+                       eng.first_sims(ep0 < E))
     res0 = {f: jnp.zeros((E,) + c0[f].shape[1:], c0[f].dtype) for f in _RESULT_FIELDS}
+    W = eng.W
 
-    def real_steps(tree, lns, outs, c, sk, k_steps, ep, lp, next_ep, res):
-        """Real step of up to K lanes whose search finished; next search or episode."""
-        ready = (lns.sim >= N) & (ep < E)
+    def real_steps(ts, lns, outs, c, sk, k_steps, ep, lp, next_ep, res):
+        """Real step of up to K trees whose search finished; next search or episode."""
+        ready = eng.tree_done(lns) & (ep < E)
         idx = jnp.nonzero(ready, size=K, fill_value=L)[0]
         ok = idx < L
         gi = jnp.minimum(idx, L - 1)
         ck, pk = _take(c, gi), _take(lp, gi)
-        out = SearchOutput(tree=_take(tree, gi), d1_action=outs[0][gi], d1_obs=outs[1][gi],
+        out = SearchOutput(tree=_take(ts.trees, gi), d1_action=outs[0][gi], d1_obs=outs[1][gi],
                            d1_state=outs[2][gi], d1_valid=outs[3][gi], table=ck["table"])
         new = jax.vmap(lambda p, ci, k, o, en: _real_step(domain, cfg, knobs, p, ci, k, o, en))(
             pk, ck, sk[gi], out, ok)
@@ -106,25 +107,29 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
         sk_next = jax.vmap(_step_keys)(k_next, c_next["t"])
         searching = (ep_next < E) & ~c_next["fallback"]
         l_next = eng.start(sk_next[:, 0], c_next["belief"], jnp.maximum(c_next["count"], 1),
-                           jnp.where(searching, 0, N).astype(jnp.int32))
-        tree = _put(tree, idx, eng.empty_trees(K))
-        return (tree, _put(lns, idx, l_next), _put(c, idx, c_next),
+                           eng.first_sims(searching, K), tree_of=jnp.arange(K * W) // W)
+        lidx = (idx[:, None] * W + jnp.arange(W)[None, :]).reshape(-1)   # >= L*W: dropped
+        ts = ts.replace(trees=_put(ts.trees, idx, eng.empty_trees(K)),
+                        next_sim=ts.next_sim.at[idx].set(
+                            jnp.where(searching, W, N).astype(jnp.int32), mode="drop"))
+        return (ts, _put(lns, lidx, l_next), _put(c, idx, c_next),
                 sk.at[idx].set(sk_next, mode="drop"), k_steps.at[idx].set(k_next, mode="drop"),
                 ep.at[idx].set(ep_next, mode="drop"), _put(lp, idx, p_next), next_ep, res)
 
     def body(s):
-        tree, lns, outs, c, sk, k_steps, ep, lp, next_ep, res = s
-        # Search until some lane's search is complete (beliefs, keys and params stay
-        # fixed meanwhile), then let up to K such lanes take their real step.
-        ready = lambda l: jnp.any((l.sim >= N) & (ep < E))
-        tree, lns, outs, table = eng.run(tree, lns, outs, c["table"], lp, sk[:, 0],
-                                         c["belief"], jnp.maximum(c["count"], 1), ready)
+        ts, lns, outs, c, sk, k_steps, ep, lp, next_ep, res = s
+        # Search until some tree's search is complete (beliefs, keys and params stay
+        # fixed meanwhile), then let up to K such trees take their real step.
+        ready = lambda l: jnp.any(eng.tree_done(l) & (ep < E))
+        ts, lns, outs, table = eng.run(ts, lns, outs, c["table"], lane_search.lane_params(lp, W),
+                                       sk[:, 0], c["belief"], jnp.maximum(c["count"], 1),
+                                       ready)
         c = dict(c, table=table)
-        tree, lns, c, sk, k_steps, ep, lp, next_ep, res = real_steps(
-            tree, lns, outs, c, sk, k_steps, ep, lp, next_ep, res)
-        return tree, lns, outs, c, sk, k_steps, ep, lp, next_ep, res
+        ts, lns, c, sk, k_steps, ep, lp, next_ep, res = real_steps(
+            ts, lns, outs, c, sk, k_steps, ep, lp, next_ep, res)
+        return ts, lns, outs, c, sk, k_steps, ep, lp, next_ep, res
 
-    init = (eng.empty_trees(), lanes0, eng.empty_outs(), c0, sk0, k_steps0, ep0, lp0,
+    init = (eng.fresh(ep0 < E), lanes0, eng.empty_outs(), c0, sk0, k_steps0, ep0, lp0,
             jnp.int32(min(L, E)), res0)
     s = jax.lax.while_loop(lambda s: jnp.any(s[6] < E), body, init)
     return _result(s[9])

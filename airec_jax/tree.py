@@ -69,6 +69,20 @@ def _hash(key, num_slots: int):
     return (h >> jnp.uint32(32 - bits)).astype(jnp.int32)
 
 
+def lookup_at(hash_keys, hash_vals, row, key):
+    """:func:`lookup` in tree ``row`` of batched hash arrays [B, H] (no gather of the
+    tree: the probe reads only the slots it visits)."""
+    num_slots = hash_keys.shape[-1]
+
+    def cond(slot):
+        k = hash_keys[row, slot]
+        return (k != EMPTY) & (k != key)
+
+    slot = jax.lax.while_loop(cond, lambda s: (s + 1) & (num_slots - 1), _hash(key, num_slots))
+    found = hash_keys[row, slot] == key
+    return jnp.where(found, hash_vals[row, slot], EMPTY), slot
+
+
 def lookup(tree: Tree, key):
     """Find ``key``: returns (child node or EMPTY, slot). On a miss ``slot`` is the empty
     slot where the key would be inserted (linear probing; the table is never full)."""
@@ -109,8 +123,20 @@ def argmax_random_ties(key, scores, mask):
 
 def ucb_action(key, tree: Tree, node, legal, exploration):
     """UCB1: Q(a) + c sqrt(ln(N_v + 1) / n_a); n_a = 0 gives +1e10; random ties."""
-    n = tree.child_visits[node]
-    nv = tree.node_visits[node].astype(jnp.float32)
-    bonus = exploration * jnp.sqrt(jnp.log(nv + 1.0) / jnp.maximum(n, 1).astype(jnp.float32))
-    scores = jnp.where(n > 0, q_values(tree, node) + bonus, UNVISITED_BONUS)
+    return ucb_rows(key, tree.child_visits[node], tree.child_value[node],
+                    tree.node_visits[node], legal, exploration)
+
+
+def ucb_rows(key, n, value, nv, legal, exploration, virtual=None, virtual_node=None):
+    """UCB1 from a node's rows: n int32[A], value float32[A], nv int32[].
+
+    ``virtual`` int32[A] / ``virtual_node`` int32[]: visits of simulations still in
+    flight (wave-parallel search). They enter the exploration term only (WU-UCT): an
+    action being explored looks explored, the mean Q stays that of finished visits."""
+    ne = n if virtual is None else n + virtual
+    nve = nv if virtual_node is None else nv + virtual_node
+    q = jnp.where(n > 0, value / jnp.maximum(n, 1), 0.0)
+    bonus = exploration * jnp.sqrt(jnp.log(nve.astype(jnp.float32) + 1.0)
+                                   / jnp.maximum(ne, 1).astype(jnp.float32))
+    scores = jnp.where(ne > 0, q + bonus, UNVISITED_BONUS)
     return argmax_random_ties(key, scores, legal)

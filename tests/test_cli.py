@@ -42,6 +42,10 @@ def test_run_json(tmp_path):
     (["--domain", "tiger", "--planner", "rage"], "does not have"),
     (["--domain", "maintenance", "--gamma-f", "2"], "gamma_f must be in (0, 1]"),
     (["--domain", "maintenance", "--belief-update", "magic"], "belief_update must be one of"),
+    (["--domain", "tiger", "--parallel-sims", "0"], "parallel-sims must be a positive integer"),
+    (["--domain", "tiger", "--sims", "8", "--parallel-sims", "16"],
+     "parallel_sims must be at most num_simulations (8)"),
+    (["--domain", "tiger", "--lanes", "0"], "lanes must be a positive integer"),
 ])
 def test_bad_input_one_line_exit_2(args, needle):
     p = airec("run", *args)
