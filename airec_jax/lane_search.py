@@ -74,8 +74,10 @@ class TreeSet:
     vl_child: chex.Array
 
 
-def _start(domain, key, belief, count, sim, paths):
-    """The lane state at the start of simulation ``sim`` (as search.search draws it).
+def _start(domain, key, count, sim, paths, row):
+    """The lane state at the start of simulation ``sim`` (as search.search draws it);
+    ``row(idx)`` returns belief particle ``idx`` of the lane's tree (a one-row gather:
+    indexing the whole [C, S] belief per lane would cost O(N) per robot step).
 
     ``paths`` (the four [D] path arrays) are carried over, not cleared: only the first
     ``tree_len`` entries are ever read, and clearing them would cost O(D) per step."""
@@ -84,7 +86,7 @@ def _start(domain, key, belief, count, sim, paths):
     idx = jax.random.randint(k_part, (), 0, count)
     return Lane(
         sim=sim, k_sim=k_sim, in_tree=jnp.bool_(True), node=jnp.int32(ROOT),
-        state=belief[idx], depth=jnp.int32(0), tree_len=jnp.int32(0),
+        state=row(idx), depth=jnp.int32(0), tree_len=jnp.int32(0),
         acc=jnp.float32(0.0), term=jnp.bool_(False),
         ret=jnp.float32(0.0), disc=jnp.float32(1.0), create=jnp.bool_(False),
         d1_state=jnp.zeros((S,), jnp.int32),
@@ -188,8 +190,8 @@ class Engine:
         if paths is None:
             paths = (jnp.zeros((n, D), jnp.int32), jnp.zeros((n, D), jnp.int32),
                      jnp.zeros((n, D), jnp.float32), jnp.zeros((n, D), jnp.float32))
-        return jax.vmap(lambda t, s, p: _start(self.domain, keys[t], belief[t], count[t], s, p))(
-            tree_of, sim, paths)
+        return jax.vmap(lambda t, s, p: _start(self.domain, keys[t], count[t], s, p,
+                                               lambda i: belief[t, i]))(tree_of, sim, paths)
 
     # ---- backups -----------------------------------------------------------------------
     def backup(self, ts: TreeSet, table, pend, head_only=False):
@@ -199,12 +201,17 @@ class Engine:
         A scatter costs per update, dropped or not, and tree paths are short, so the
         inner loop (:meth:`run`) backs up only the first ``HEAD`` path entries and leaves
         the loop when a path is longer; the full [lanes, D] backup happens outside it."""
-        rows, acts, G, ent, F = pend
+        (rows, acts, G, ent, F), (slot, key, val) = pend
         hi = min(self.D, HEAD) if head_only else self.D
         r, a = rows[:, :hi], acts[:, :hi]
         bidx = jnp.broadcast_to(self.tree_of[:, None], r.shape)
         t = ts.trees
         ts = ts.replace(trees=t.replace(
+            # Node insertions of the previous step: written here, at the start of the next
+            # step, because a scatter into the hash table in the step that also probes it
+            # makes XLA copy the table (O(N)) every iteration.
+            hash_keys=t.hash_keys.at[self.tree_of, slot].set(key, mode="drop"),
+            hash_vals=t.hash_vals.at[self.tree_of, slot].set(val, mode="drop"),
             node_visits=t.node_visits.at[bidx, r].add(1, mode="drop"),
             child_visits=t.child_visits.at[bidx, r, a].add(1, mode="drop"),
             child_value=t.child_value.at[bidx, r, a].add(G[:, :hi], mode="drop")))
@@ -221,7 +228,7 @@ class Engine:
         """Some pending path is longer than the inner loop backs up."""
         if self.D <= HEAD:
             return jnp.bool_(False)
-        return jnp.any(pend[0][:, HEAD:] < self.capacity)
+        return jnp.any(pend[0][0][:, HEAD:] < self.capacity)
 
     def pending(self, lanes, ends):
         """What the lanes that just ended must back up (nothing for the others)."""
@@ -249,14 +256,15 @@ class Engine:
         return rows, lanes.path_action, G, ent, F
 
     def no_pending(self, lanes):
-        return self.pending(lanes, jnp.zeros((self.LW,), bool))
+        none = jnp.full((self.LW,), self.H, jnp.int32)
+        return self.pending(lanes, jnp.zeros((self.LW,), bool)), (none, none, none)
 
     # ---- one robot step of every lane --------------------------------------------------
     def step(self, ts: TreeSet, lanes, outs, params, keys, belief, count):
         """Advance every running lane by one robot step; lanes whose simulation ended
         record their depth-1 outputs and start their tree's next one (or park).
         params: per lane. Returns (ts, lanes, outs, pend); pend must be backed up before
-        the tree's values are read again."""
+        the tree is read again."""
         B, W, N, LW = self.B, self.W, self.N, self.LW
         A, O = self.domain.num_actions, self.domain.num_obs
         tid, t = self.tree_of, ts.trees
@@ -289,11 +297,9 @@ class Engine:
             win, same = want, jnp.zeros_like(want)
         new_id = t.num_nodes[tid]
         nxt = jnp.where(child != EMPTY, child, jnp.where(win | same, new_id, EMPTY))
-        wslot = jnp.where(win, slot, self.H)
-        t = t.replace(hash_keys=t.hash_keys.at[tid, wslot].set(ekey, mode="drop"),
-                      hash_vals=t.hash_vals.at[tid, wslot].set(new_id, mode="drop"),
-                      num_nodes=t.num_nodes + jnp.zeros((B,), jnp.int32).at[tid].add(
-                          win.astype(jnp.int32)))
+        insert = (jnp.where(win, slot, self.H), ekey, new_id)     # applied by backup()
+        t = t.replace(num_nodes=t.num_nodes + jnp.zeros((B,), jnp.int32).at[tid].add(
+            win.astype(jnp.int32)))
         ts = ts.replace(trees=t)
         if W > 1:
             vrow = jnp.where(intree, node, self.capacity)
@@ -313,7 +319,7 @@ class Engine:
             path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
             path_prefix=put(lanes.path_prefix, acc),
             path_reward=put(lanes.path_reward, r) if self.cfg.use_ire else lanes.path_reward)
-        pend = self.pending(lanes2, ends)
+        pend = (self.pending(lanes2, ends), insert)
         i = jnp.where(ends, lanes2.sim, N)
         d1a, d1o, d1s, d1v = outs
         outs = (d1a.at[tid, i].set(lanes2.d1_action, mode="drop"),
