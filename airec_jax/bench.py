@@ -19,7 +19,7 @@ import numpy as np
 
 from airec_jax import belief as belief_lib, lane_search, relevance
 from airec_jax.config import ConfigError
-from airec_jax.episode import batch_keys, compile_batch
+from airec_jax.episode import batch_keys, compile_batch, run_batch_lockstep
 from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
                               git_commit)
 
@@ -45,7 +45,6 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
     keys = batch_keys(seed, np.arange(episodes))
     t0 = time.perf_counter()
     if lockstep:
-        from airec_jax.episode import run_batch_lockstep
         compiled = run_batch_lockstep.lower(dom, cfg, keys, params, knobs).compile()
         lanes_used, devices = episodes, 1
     else:

@@ -310,14 +310,13 @@ class Engine:
             lambda l, *x: _update(self.domain, self.D, self.g, l, *x))(
                 lanes, a, s2, z, r, term, nxt, win)
         ends = running & ends
-        lanes2 = _where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
+        lanes2 = where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
         # Tree steps append to the path: one scatter per array, not a [lanes, D] select.
         d = jnp.where(intree, lanes.depth, self.D)
         put = lambda arr, v: arr.at[lane_ids, d].set(v, mode="drop")
-        acc = lanes.acc
         lanes2 = lanes2.replace(
             path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
-            path_prefix=put(lanes.path_prefix, acc),
+            path_prefix=put(lanes.path_prefix, lanes.acc),
             path_reward=put(lanes.path_reward, r) if self.cfg.use_ire else lanes.path_reward)
         pend = (self.pending(lanes2, ends), insert)
         i = jnp.where(ends, lanes2.sim, N)
@@ -339,7 +338,7 @@ class Engine:
         nxt_sim = jnp.minimum(nxt_sim, N)
         new = self.start(keys, belief, count, jnp.where(ends, nxt_sim, lanes2.sim),
                          paths=tuple(getattr(lanes2, f) for f in PATH_FIELDS))
-        return ts, _where_lanes(ends, new, lanes2, skip=PATH_FIELDS), outs, pend
+        return ts, where_lanes(ends, new, lanes2, skip=PATH_FIELDS), outs, pend
 
     def tree_done(self, lanes):
         """bool[B]: every lane of the tree is parked (its search is complete)."""
@@ -372,7 +371,7 @@ class Engine:
         return c[:4]
 
 
-def _where_lanes(mask, new, old, skip=()):
+def where_lanes(mask, new, old, skip=()):
     """Per-lane select of two pytrees with a leading axis (Lane fields named in ``skip``
     are taken from ``new`` unselected)."""
     sel = lambda n, o: jnp.where(mask.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)

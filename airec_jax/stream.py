@@ -4,12 +4,12 @@ The lock-step runner (:func:`airec_jax.episode.run_batch_lockstep`) searches all
 current steps together and then takes all real steps together, so every real step waits
 for the slowest search of the batch, and a lane whose episode ended idles until the
 longest episode ends. Here the real step is one more phase of the lane state machine of
-:mod:`airec_jax.lane_search`: in the same ``while_loop`` that advances every lane's
-simulations by one robot step, the lanes whose search has just finished (at most ``group``
-of them per iteration, gathered into a small batch) take their real step, update their
-belief and features, reset their tree and start the next search; a lane whose episode
-ended writes its result and draws the next episode from the queue. No lane ever waits for
-another, so lanes stay busy until the queue is empty.
+:mod:`airec_jax.lane_search`: the lanes search until some tree's search is complete; then
+at most ``group`` such trees, gathered into a small batch, take their real step, update
+their belief and features, reset their tree and start the next search, and a tree whose
+episode ended writes its result and draws the next episode from the queue. The other
+trees' searches simply go on, so no lane waits for another and lanes stay busy until the
+queue is empty.
 
 Each episode's randomness still derives from its own key alone (its tree is reset between
 searches exactly as a fresh tree), so results are bit-identical to the reference runner
@@ -68,9 +68,8 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
 
     first = jnp.minimum(jnp.arange(L), E - 1)
     ep0 = jnp.where(jnp.arange(L) < E, jnp.arange(L), E).astype(jnp.int32)
-    c0, k_steps0 = jax.vmap(lambda k, p: _init_carry(domain, cfg, k, p))(
-        keys[first], _take(params, first))
     lp0 = _take(params, first)
+    c0, k_steps0 = jax.vmap(lambda k, p: _init_carry(domain, cfg, k, p))(keys[first], lp0)
     sk0 = jax.vmap(_step_keys)(k_steps0, c0["t"])
     lanes0 = eng.start(sk0[:, 0], c0["belief"], jnp.maximum(c0["count"], 1),
                        eng.first_sims(ep0 < E))
@@ -97,9 +96,9 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
         ne = jnp.minimum(drawn, E - 1)
         p_new = _take(params, ne)
         c_new, ks_new = jax.vmap(lambda k, p: _init_carry(domain, cfg, k, p))(keys[ne], p_new)
-        c_next = lane_search._where_lanes(fin, c_new, new)
+        c_next = lane_search.where_lanes(fin, c_new, new)
         k_next = jnp.where(fin[:, None], ks_new, k_steps[gi])
-        p_next = lane_search._where_lanes(fin, p_new, pk)
+        p_next = lane_search.where_lanes(fin, p_new, pk)
         ep_next = jnp.where(fin, jnp.where(drawn < E, drawn, E), ep[gi]).astype(jnp.int32)
         next_ep = next_ep + jnp.sum(fin).astype(jnp.int32)
 

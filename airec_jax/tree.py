@@ -69,32 +69,28 @@ def _hash(key, num_slots: int):
     return (h >> jnp.uint32(32 - bits)).astype(jnp.int32)
 
 
-def lookup_at(hash_keys, hash_vals, row, key):
-    """:func:`lookup` in tree ``row`` of batched hash arrays [B, H] (no gather of the
-    tree: the probe reads only the slots it visits)."""
-    num_slots = hash_keys.shape[-1]
-
+def _probe(read_key, read_val, key, num_slots: int):
+    """Linear probing from the key's hash until the key or an empty slot."""
     def cond(slot):
-        k = hash_keys[row, slot]
+        k = read_key(slot)
         return (k != EMPTY) & (k != key)
 
     slot = jax.lax.while_loop(cond, lambda s: (s + 1) & (num_slots - 1), _hash(key, num_slots))
-    found = hash_keys[row, slot] == key
-    return jnp.where(found, hash_vals[row, slot], EMPTY), slot
+    return jnp.where(read_key(slot) == key, read_val(slot), EMPTY), slot
+
+
+def lookup_at(hash_keys, hash_vals, row, key):
+    """:func:`lookup` in tree ``row`` of batched hash arrays [B, H] (no gather of the
+    tree: the probe reads only the slots it visits)."""
+    return _probe(lambda s: hash_keys[row, s], lambda s: hash_vals[row, s], key,
+                  hash_keys.shape[-1])
 
 
 def lookup(tree: Tree, key):
     """Find ``key``: returns (child node or EMPTY, slot). On a miss ``slot`` is the empty
     slot where the key would be inserted (linear probing; the table is never full)."""
-    num_slots = tree.hash_keys.shape[0]
-
-    def cond(slot):
-        k = tree.hash_keys[slot]
-        return (k != EMPTY) & (k != key)
-
-    slot = jax.lax.while_loop(cond, lambda s: (s + 1) & (num_slots - 1), _hash(key, num_slots))
-    found = tree.hash_keys[slot] == key
-    return jnp.where(found, tree.hash_vals[slot], EMPTY), slot
+    return _probe(lambda s: tree.hash_keys[s], lambda s: tree.hash_vals[s], key,
+                  tree.hash_keys.shape[0])
 
 
 def insert(tree: Tree, do_insert, slot, key) -> Tree:

@@ -1,4 +1,4 @@
-"""Shared test utilities: batched random-policy episodes and sample statistics."""
+"""Shared test utilities: batched random-policy episodes, sample statistics, CLI errors."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,3 +30,15 @@ def within(x, target, k=4.0, extra_se=0.0):
     x = np.asarray(x, np.float64)
     se = np.sqrt(x.var() / len(x) + extra_se ** 2)
     return abs(x.mean() - target) <= k * se, x.mean(), se
+
+
+def assert_one_line_cli_error(res, words, out):
+    """``res`` (a finished subprocess) failed with exit 2 and one ``airec: error:`` line
+    containing every word, before creating the results folder ``out``."""
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("airec: error:")
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists(), "the sweep created its results folder before failing"

@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+from tests.helpers import assert_one_line_cli_error
+
 ray = pytest.importorskip("ray")
 
 from airec_jax import sweep  # noqa: E402
@@ -110,10 +112,4 @@ def test_cli_rejects_bad_executor_args(tmp_path, extra, words):
     res = subprocess.run([sys.executable, "-m", "airec_jax.cli", "sweep", str(config),
                           "--out", str(out), "--no-progress", *extra],
                          cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2, (res.stdout, res.stderr)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("airec: error:")
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert not out.exists(), "the sweep created its results folder before failing"
+    assert_one_line_cli_error(res, words, out)

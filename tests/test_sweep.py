@@ -13,6 +13,8 @@ import time
 
 import pytest
 
+from tests.helpers import assert_one_line_cli_error
+
 from airec_jax import presets, sweep
 from airec_jax.config import ConfigError
 
@@ -171,13 +173,7 @@ def test_invalid_config_cli_fails_before_work(case, tmp_path):
     config.write_text(text)
     out = tmp_path / "out"
     res = run_sweep_proc(config, out, timeout=120)
-    assert res.returncode == 2, (res.stdout, res.stderr)
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("airec: error:")
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert not out.exists(), "the sweep created its results folder before failing"
+    assert_one_line_cli_error(res, words, out)
     assert "done" not in res.stdout
 
 
