@@ -62,6 +62,7 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
         "mode": "episodes", "domain": domain, "setting": setting, "planner": planner,
         "sims": sims, "episodes": episodes, "seed": seed, "real_steps": steps,
         "runner": "lockstep" if lockstep else "stream", "lanes_per_device": lanes_used,
+        "rollout_burst": cfg.burst(dom),
         "devices": devices,
         "wall_seconds": best, "compile_seconds": compile_s,
         "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,

@@ -38,6 +38,9 @@ def add_planner_args(p):
                    help="gamma_phi of --shaping-mode exact (1)")
     p.add_argument("--parallel-sims", type=int_arg("parallel-sims", 1), default=1,
                    help="W simulations per tree at once (virtual visits); 1 = sequential")
+    p.add_argument("--rollout-burst", type=int_arg("rollout-burst", 1), default=None,
+                   help="rollout steps per lane iteration (default: the domain's; with "
+                        "--parallel-sims 1 results do not depend on it)")
     p.add_argument("--no-shaping", action="store_true", help="ablation: switch shaping off")
     p.add_argument("--no-pgs-rollout", action="store_true",
                    help="ablation: uniform rollouts")
@@ -56,6 +59,8 @@ def planner_options(args) -> dict:
                 shaping_discount=args.shaping_discount)
     if args.parallel_sims != 1:
         opts["parallel_sims"] = args.parallel_sims
+    if args.rollout_burst is not None:
+        opts["rollout_burst"] = args.rollout_burst
     if args.no_shaping:
         opts["shaping"] = False
     if args.no_pgs_rollout:

@@ -42,6 +42,13 @@ class PlannerConfig:
     parallel_sims: W simulations of each tree run at once (wave-parallel search with
       virtual visits, :mod:`airec_jax.lane_search`); 1 = the sequential algorithm
       exactly. W > 1 changes the search (results depend on W), and fills wide hardware.
+    rollout_burst: rollout steps a lane takes per iteration of the lane loop
+      (:mod:`airec_jax.lane_search`); None = the domain's ``rollout_burst`` (measured:
+      long uniform rollouts gain, short ones do not). A rollout step never touches the
+      tree, so the extra steps skip the tree's bookkeeping (UCB rows, hash probe,
+      insertion, path and backup scatters) that every iteration pays. A schedule only:
+      with W = 1 the results are identical for every value; with W > 1 it changes which
+      simulations overlap, so it is part of the configuration, the same on every platform.
     """
     planner: str = "pomcp"
     num_simulations: int = 1024
@@ -56,6 +63,7 @@ class PlannerConfig:
     max_depth: Optional[int] = None
     expand_after: int = 1
     parallel_sims: int = 1
+    rollout_burst: Optional[int] = None
 
     def __post_init__(self):
         check_choice("planner", self.planner, PLANNERS)
@@ -67,6 +75,8 @@ class PlannerConfig:
         check_positive_int("transform_attempts", self.transform_attempts)
         check_positive_int("rejection_rounds", self.rejection_rounds)
         check_positive_int("parallel_sims", self.parallel_sims)
+        if self.rollout_burst is not None:
+            check_positive_int("rollout_burst", self.rollout_burst)
         if self.parallel_sims > self.num_simulations:
             raise ConfigError(f"parallel_sims must be at most num_simulations "
                               f"({self.num_simulations}), got {self.parallel_sims}")
@@ -103,6 +113,12 @@ class PlannerConfig:
     @property
     def belief_capacity(self) -> int:
         return self.particles + self.num_transforms
+
+    def burst(self, domain) -> int:
+        """Rollout steps per lane iteration: ``rollout_burst`` or the domain's default."""
+        if self.rollout_burst is not None:
+            return self.rollout_burst
+        return int(getattr(domain, "rollout_burst", 1))
 
     def depth(self, discount: float) -> int:
         from airec_jax.domain import horizon

@@ -46,6 +46,9 @@ class Domain:
     max_steps: int = 100
     action_names: tuple = ()
     supports_relevance: bool = False
+    # Rollout steps per iteration of the lane loop (PlannerConfig.rollout_burst): a
+    # schedule, not a model choice; worth > 1 where rollouts are long and cheap.
+    rollout_burst: int = 1
     # IRE tables (empty = no features).
     num_features: int = 0
     entry_action: tuple = ()

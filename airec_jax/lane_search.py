@@ -107,6 +107,16 @@ def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
     return a, s2, z, r, term
 
 
+def _roll(domain, cfg, knobs, params, lane: Lane):
+    """One rollout step of a lane outside the tree: exactly what :func:`_act` and
+    :func:`_update` do for such a lane (same keys), without the tree's rows."""
+    s, depth = lane.state, lane.depth
+    k_a, k_env = jax.random.split(jax.random.fold_in(lane.k_sim, depth))
+    a = relevance.rollout_action(domain, cfg, k_a, s, params)
+    s2, _, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
+    return (s2, depth + 1, term, lane.ret + lane.disc * r, lane.disc * domain.discount)
+
+
 def _update(domain, D, g, lane: Lane, a, s2, z, r, term, nxt, created):
     """The lane after its step; ``nxt`` is the child it descends into (EMPTY: rollout)."""
     depth, node, t = lane.depth, lane.node, lane.in_tree
@@ -311,6 +321,7 @@ class Engine:
                 lanes, a, s2, z, r, term, nxt, win)
         ends = running & ends
         lanes2 = where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
+        lanes2, ends = self.burst(lanes2, ends, running, params)
         # Tree steps append to the path: one scatter per array, not a [lanes, D] select.
         d = jnp.where(intree, lanes.depth, self.D)
         put = lambda arr, v: arr.at[lane_ids, d].set(v, mode="drop")
@@ -339,6 +350,21 @@ class Engine:
         new = self.start(keys, belief, count, jnp.where(ends, nxt_sim, lanes2.sim),
                          paths=tuple(getattr(lanes2, f) for f in PATH_FIELDS))
         return ts, where_lanes(ends, new, lanes2, skip=PATH_FIELDS), outs, pend
+
+    def burst(self, lanes, ends, running, params):
+        """``cfg.burst(domain) - 1`` further rollout steps of every running lane that is
+        outside the tree and not yet at the end of its simulation. Returns (lanes, ends)."""
+        for _ in range(self.cfg.burst(self.domain) - 1):
+            roll = running & ~ends & ~lanes.in_tree
+            s2, depth, term, ret, disc = jax.vmap(
+                lambda p, l: _roll(self.domain, self.cfg, self.knobs, p, l))(params, lanes)
+            sel = lambda new, old: jnp.where(
+                roll.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+            lanes = lanes.replace(state=sel(s2, lanes.state), depth=sel(depth, lanes.depth),
+                                  term=sel(term, lanes.term), ret=sel(ret, lanes.ret),
+                                  disc=sel(disc, lanes.disc))
+            ends = ends | (roll & (term | (depth >= self.D)))
+        return lanes, ends
 
     def tree_done(self, lanes):
         """bool[B]: every lane of the tree is parked (its search is complete)."""

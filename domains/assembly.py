@@ -117,6 +117,9 @@ class Assembly(Domain):
     reward_range = 30.0
     max_steps = 100
     supports_relevance = True
+    # Long uniform rollouts: 4 rollout steps per lane iteration (x1.9 sims/s, measured
+    # by scripts/benchmark.py Part 4); results do not depend on it.
+    rollout_burst = 4
 
     STEP_UNIFORMS = 3   # one noisy reading: coin, field, value (u[0] is every coin)
     MOVE_UNIFORMS = 6   # transform, pick, value, one fresh reading

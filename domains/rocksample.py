@@ -42,6 +42,9 @@ class RockSample(Domain):
     max_steps = 100
     num_obs = 3
     supports_relevance = False
+    # Long uniform rollouts: 4 rollout steps per lane iteration (x1.9 sims/s, measured
+    # by scripts/benchmark.py Part 4); results do not depend on it.
+    rollout_burst = 4
 
     def __init__(self, n: int = 7, k: int = 8):
         if (n, k) not in LAYOUTS:

@@ -12,6 +12,9 @@ Part 1: Maintenance, Assembly and RockSample(7,8), POMCP, 1024 sims, with 1, 16 
 Part 2: one search from the initial belief at 1024 ... 131072 sims: seconds per simulation
         (must stay flat; the 131072/1024 ratio is printed).
 Part 3: PGS and RAGE vs POMCP at 1024 sims, 100 episodes (Maintenance).
+Part 4: rollout bursts: each domain whose default rollout_burst is > 1, 100 episodes at
+        1024 sims, with --rollout-burst 1 and with its default, in the same run (the
+        episodes are bit-identical; only the schedule differs).
 """
 import argparse
 import os
@@ -32,7 +35,7 @@ def main():
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None)
-    ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3")
+    ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3,4")
     ap.add_argument("--domains", default="maintenance,assembly,rocksample",
                     help="domains for parts 1 and 2 (comma list)")
     args = ap.parse_args()
@@ -74,6 +77,21 @@ def main():
             base = base or r["sims_per_second"]
             print(f"{planner:6s} {r['sims_per_second']:10.0f} sims/s "
                   f"(x{r['sims_per_second'] / base:.2f} of POMCP)", flush=True)
+    if "4" not in skip:
+        from airec_jax import registry
+        print(f"== Part 4: rollout bursts, POMCP, {sims} sims, 100 episodes ==")
+        for domain in domains:
+            default = registry.get(domain).domain.rollout_burst
+            if default == 1:
+                print(f"{domain:12s} default rollout_burst 1: nothing to compare")
+                continue
+            base = None
+            for burst in (1, default):
+                r = bench_episodes(domain, None, "pomcp", sims, 100, rollout_burst=burst)
+                rows.append(r)
+                base = base or r["sims_per_second"]
+                print(f"{domain:12s} burst {burst}  {r['sims_per_second']:10.0f} sims/s "
+                      f"(x{r['sims_per_second'] / base:.2f} of burst 1)", flush=True)
     if args.json:
         write_json_atomic(args.json, {"command": " ".join(sys.argv), "rows": rows})
         print("wrote", args.json)

@@ -35,11 +35,11 @@ def _search(domain, cfg, B=3, seed=0):
 
 
 @pytest.mark.parametrize("domain", [MAINT, ASSEMBLY], ids=["maintenance", "assembly"])
-@pytest.mark.parametrize("W", [4, 16])
-def test_wave_tree_invariants(domain, W):
+@pytest.mark.parametrize("W,burst", [(4, 1), (16, 3)])
+def test_wave_tree_invariants(domain, W, burst):
     N = 48
     ts, outs = _search(domain, PlannerConfig(planner="rage", num_simulations=N,
-                                             parallel_sims=W))
+                                             parallel_sims=W, rollout_burst=burst))
     t = ts.trees
     np.testing.assert_array_equal(np.asarray(t.node_visits[:, 0]), N)        # root = N
     np.testing.assert_array_equal(np.asarray(t.child_visits[:, 0].sum(1)), N)
@@ -77,3 +77,5 @@ def test_parallel_sims_validation():
         PlannerConfig(num_simulations=8, parallel_sims=16)
     with pytest.raises(ConfigError, match="parallel_sims must be a positive integer"):
         PlannerConfig(parallel_sims=0)
+    with pytest.raises(ConfigError, match="rollout_burst must be a positive integer"):
+        PlannerConfig(rollout_burst=0)

@@ -1,4 +1,6 @@
 """Tree invariants, return backups, hash table, determinism and planner sanity."""
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,9 +9,11 @@ import pytest
 from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.episode import batch_keys, run_batch, run_batch_lockstep, run_batch_reference
+from airec_jax.runner import batched_params
 
 MAINT = registry.get("maintenance").domain
 TIGER = registry.get("tiger").domain
+ROCK = registry.get("rocksample", "7x8").domain
 
 
 def run_search(domain, sims, seed=0, **cfg_kw):
@@ -125,14 +129,32 @@ def test_lane_search_equals_reference(planner):
     keys, knobs = batch_keys(11, np.arange(7)), make_knobs(MAINT)
     ref = run_batch_reference(MAINT, cfg, keys, p, knobs)
     runs = {"lockstep": run_batch_lockstep(MAINT, cfg, keys, p, knobs)}
-    for lanes, group in ((1, 1), (3, 2), (7, 4), (9, 1)):
-        runs[f"stream L={lanes} K={group}"] = run_batch(MAINT, cfg, keys, p, knobs,
-                                                       lanes, group)
+    # rollout_burst only reschedules rollout steps, so it must not change a bit either.
+    for lanes, group, burst in ((1, 1, 1), (3, 2, 3), (7, 4, 8), (9, 1, 1)):
+        c = dataclasses.replace(cfg, rollout_burst=burst)
+        runs[f"stream L={lanes} K={group} burst={burst}"] = run_batch(MAINT, c, keys, p,
+                                                                      knobs, lanes, group)
     for name, fast in runs.items():
         for field in ("discounted_return", "undiscounted_return", "actions", "observations",
                       "rewards", "activity", "steps", "terminal", "belief_empty"):
             np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
                                           np.asarray(getattr(ref, field)), err_msg=name)
+
+
+def test_rollout_burst_equals_reference_on_long_rollouts():
+    # RockSample's uniform rollouts run for dozens of steps, so bursts end mid-burst,
+    # at the depth cap and on the exit; the episodes must still equal the reference.
+    cfg = PlannerConfig(num_simulations=12, max_depth=30)
+    p = batched_params(ROCK, {}, 3)
+    keys, knobs = batch_keys(5, np.arange(3)), make_knobs(ROCK)
+    ref = run_batch_reference(ROCK, cfg, keys, p, knobs)
+    for burst in (1, 7):
+        fast = run_batch(ROCK, dataclasses.replace(cfg, rollout_burst=burst), keys, p,
+                         knobs, 2, 1)
+        for field in ("discounted_return", "actions", "observations", "steps"):
+            np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                          np.asarray(getattr(ref, field)),
+                                          err_msg=f"burst={burst}")
 
 
 def test_trace_is_consistent_with_returns():
@@ -158,9 +180,11 @@ def test_pgs_with_everything_off_equals_pomcp():
 
 
 def test_tiger_listens_first_and_wins_on_average():
-    # At 1024 sims the mean-Q final action with c = reward range (110) opens after a
-    # single listen too often (return ~ 0); from 4096 sims the planner listens until
-    # confident. See the issue note.
+    # At 1024 sims a fresh tree per step (DOMAINS.md C5.5, no subtree reuse) with
+    # c = reward range (110) and the mean-Q final action opens after a single listen too
+    # often (return ~ 0). pomdp_py's POMCP does the same once its subtree reuse is off
+    # (scripts/peer_pomdp_py.py --peer-tiger terminal --peer-tree-reuse off); from 4096
+    # sims ours listens until confident. See the issue #2 note.
     cfg = PlannerConfig(num_simulations=4096)
     res = _run(TIGER, cfg, 0, np.arange(200))
     acts = np.asarray(res.actions)
