@@ -163,15 +163,19 @@ class Maintenance(Domain):
 
         # Bring: travel ticks (terminal flags ignored), penalty after each. A loop, not an
         # unrolled block: this step is inlined in many places (tree, rollouts, PGS
-        # look-ahead, local moves) and unrolling multiplies compile time.
+        # look-ahead, local moves) and unrolling multiplies compile time (to many
+        # minutes). The carry is the packed state, one array: a dict carry costs a copy
+        # per field and iteration, which made the loop as dear as the rest of a search step.
         def travel(t, c):
-            f, r = c
+            s, r = c
+            f = self.unpack(s)
             ticked, _ = self._tick(u_ticks[t], f, params)
             on = is_bring & (t < cost)
             f = jax.tree.map(lambda new, old: jnp.where(on, new, old), ticked, f)
-            return f, r - jnp.where(on, 2.0 * self._missing(f), 0.0)
+            return self.pack(f), r - jnp.where(on, 2.0 * self._missing(f), 0.0)
 
-        f, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (f0, r))
+        s, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (self.pack(f0), r))
+        f = self.unpack(s)
         onehot = jnp.arange(NUM_TOOLS) == j
         was_present = jnp.sum(jnp.where(onehot, f["present"], 0)) == 1
         needed_j = jnp.sum(jnp.where(onehot, f["needed"], 0)) == 1
@@ -229,10 +233,10 @@ class Maintenance(Domain):
         cost = jnp.asarray(FETCH_COST, jnp.int32)[:3]
 
         def becomes_needed(j, uj, c):
-            def travel(t, g):
-                ticked, _ = self._tick(uj[t], g, params)
-                return jax.tree.map(lambda new, old: jnp.where(t < c, new, old), ticked, g)
-            g = jax.lax.fori_loop(0, MAX_TRAVEL, travel, f)
+            def travel(t, s):          # packed carry, as in _step
+                ticked, _ = self._tick(uj[t], self.unpack(s), params)
+                return jnp.where(t < c, self.pack(ticked), s)
+            g = self.unpack(jax.lax.fori_loop(0, MAX_TRAVEL, travel, state))
             return jnp.sum(jnp.where(jnp.arange(NUM_TOOLS) == j, g["needed"], 0)) == 1
 
         needed_after = jax.vmap(becomes_needed)(useful, u, cost)
