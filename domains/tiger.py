@@ -53,12 +53,15 @@ class Tiger(Domain):
         return state, z, r.astype(jnp.float32), ~is_listen
 
     def local_move(self, key, prev_state, action, obs, params):
-        """Step, redraw the tiger uniformly, validate a fresh listen against obs."""
-        k_step, k_u = jax.random.split(key)
-        s, _, _, _ = self.step(k_step, prev_state, action, params)
-        u = jax.random.uniform(k_u, (2,))
-        s = s.at[TIGER].set(randint_from(u[0], 2))
-        z = self._listen(u[1], s[TIGER], params)
+        """Step the previous particle and validate a fresh listen against obs.
+
+        The state is one bit that never moves, so there is nothing to perturb: an
+        accepted particle is an exact draw from the Bayes posterior (old belief times the
+        listen likelihood). Redrawing the tiger instead would discard the belief: every
+        transform would carry the one-listen posterior (0.85) whatever had been heard
+        before, which after a disagreeing listen makes the belief overconfident."""
+        s, _, _, _ = self.step(key, prev_state, action, params)
+        z = self._listen(jax.random.uniform(jax.random.fold_in(key, 1)), s[TIGER], params)
         accepted = jnp.where(action == LISTEN, z == obs, True)
         return s, accepted
 

@@ -77,7 +77,13 @@ def test_tiger_local_move_validates_listen():
     prev = jnp.zeros((n, 1), jnp.int32)
     lm = jax.jit(jax.vmap(d.local_move, in_axes=(0, 0, None, None, None)))
     s, acc = lm(keys(n, 3), prev, jnp.int32(LISTEN), jnp.int32(1), p)
-    # Accepted particles agree with "hear right" 85% of the time.
+    # The tiger never moves, so a particle keeps it, and "hear right" from the left is
+    # accepted with the listen's error rate: the accepted set is the exact posterior.
+    assert bool(jnp.all(s[:, 0] == 0))
+    assert abs(float(jnp.mean(acc)) - 0.15) < 0.02
+    # From a 50/50 belief the accepted particles are right 85% of the time (Bayes).
+    half = jnp.arange(n)[:, None] % 2
+    s, acc = lm(keys(n, 5), half, jnp.int32(LISTEN), jnp.int32(1), p)
     assert abs(float(jnp.mean(s[acc, 0] == 1)) - 0.85) < 0.03
     _, acc = lm(keys(n, 4), prev, jnp.int32(OPEN_LEFT), jnp.int32(0), p)
     assert bool(jnp.all(acc))
