@@ -43,6 +43,10 @@ MISMATCH_NOTES = {
         "pomdp_py rollouts never stop at a terminal state: they always run to depth 89 "
         "(after a terminal state only zero rewards follow, so values agree but each "
         "pomdp_py simulation does more model steps than ours, which stop at termination).",
+        "Tree reuse: pomdp_py keeps the subtree root->a->o after each real step (Silver & "
+        "Veness), so its next search adds N simulations to the statistics already there; "
+        "ours discards the tree (DOMAINS.md C5.5), so each search has exactly N. "
+        "--peer-tree-reuse off makes pomdp_py start every search on a fresh tree too.",
         "Child belief nodes: pomdp_py creates one on the first visit of (a, o) (Silver & "
         "Veness); ours by default only from the second visit of the action (expand_after=1, "
         "the team's model).",
@@ -238,8 +242,9 @@ def _rejection_fallback(agent, action, obs, num_particles, attempts_per_particle
 
 def play_episode(agent, env, is_done, sims: int, exploration: float,
                  max_steps: int = MAX_STEPS, max_depth: int = MAX_DEPTH,
-                 discount: float = DISCOUNT):
-    """One episode with pomdp_py.POMCP; returns a per-episode dict."""
+                 discount: float = DISCOUNT, tree_reuse: bool = True):
+    """One episode with pomdp_py.POMCP; returns a per-episode dict. ``tree_reuse=False``
+    drops pomdp_py's subtree after each belief update, as ours does."""
     import pomdp_py
 
     planner = pomdp_py.POMCP(
@@ -266,6 +271,8 @@ def play_episode(agent, env, is_done, sims: int, exploration: float,
         try:
             with contextlib.redirect_stdout(io.StringIO()):   # its reinvigoration prints
                 planner.update(agent, action, obs)
+            if not tree_reuse:
+                agent.tree = None          # the belief is updated; the next search is fresh
         except ValueError as e:                       # "Particle deprivation."
             if "deprivation" not in str(e).lower():
                 raise
@@ -304,25 +311,27 @@ def _summarise(domain, setting, sims, episodes, seed, rows, extra):
 
 
 def run_peer_tiger(sims: int, episodes: int, seed: int = 0, variant: str = "shipped",
-                   progress=None) -> dict:
+                   progress=None, tree_reuse: bool = True) -> dict:
     """pomdp_py POMCP on Tiger; episodes stop at the first open (ours terminate there)."""
     rows, t0 = [], time.perf_counter()
     for ep in range(episodes):
         random.seed(1_000_003 * seed + ep)
         side = random.choice(("tiger-left", "tiger-right"))
         agent, env, done = make_tiger(sims, side, variant)
-        rows.append(play_episode(agent, env, done, sims, TIGER_EXPLORATION))
+        rows.append(play_episode(agent, env, done, sims, TIGER_EXPLORATION,
+                                 tree_reuse=tree_reuse))
         if progress:
             progress(f"  pomdp_py tiger episode {ep + 1}/{episodes}: "
                      f"return {rows[-1]['discounted_return']:.2f}, {rows[-1]['steps']} steps")
     out = _summarise("tiger", "default", sims, episodes, seed, rows,
                      {"exploration": TIGER_EXPLORATION, "listen_noise": TIGER_NOISE,
-                      "tiger_variant": variant})
+                      "tiger_variant": variant, "tree_reuse": tree_reuse})
     out["wall_seconds"] = time.perf_counter() - t0
     return out
 
 
-def run_peer_rocksample(sims: int, episodes: int, seed: int = 0, progress=None) -> dict:
+def run_peer_rocksample(sims: int, episodes: int, seed: int = 0, progress=None,
+                        tree_reuse: bool = True) -> dict:
     """pomdp_py POMCP on RockSample(7, 8) with our layout; episodes end on exit or 100 steps."""
     from pomdp_py.problems.rocksample import rocksample_problem as rp
 
@@ -331,7 +340,8 @@ def run_peer_rocksample(sims: int, episodes: int, seed: int = 0, progress=None) 
         random.seed(1_000_003 * seed + ep)
         rocktypes = tuple(rp.RockType.random() for _ in range(ROCKSAMPLE_K))
         agent, env, done = make_rocksample(sims, rocktypes)
-        rows.append(play_episode(agent, env, done, sims, ROCKSAMPLE_EXPLORATION))
+        rows.append(play_episode(agent, env, done, sims, ROCKSAMPLE_EXPLORATION,
+                                 tree_reuse=tree_reuse))
         if progress:
             progress(f"  pomdp_py rocksample episode {ep + 1}/{episodes}: "
                      f"return {rows[-1]['discounted_return']:.2f}, {rows[-1]['steps']} steps, "
@@ -339,7 +349,8 @@ def run_peer_rocksample(sims: int, episodes: int, seed: int = 0, progress=None) 
                      f"sims/s")
     out = _summarise("rocksample", "7x8", sims, episodes, seed, rows,
                      {"exploration": ROCKSAMPLE_EXPLORATION, "half_efficiency_dist": 20,
-                      "layout": {"start": ROCKSAMPLE_START, "rocks": ROCKSAMPLE_ROCKS}})
+                      "layout": {"start": ROCKSAMPLE_START, "rocks": ROCKSAMPLE_ROCKS},
+                      "tree_reuse": tree_reuse})
     out["wall_seconds"] = time.perf_counter() - t0
     return out
 

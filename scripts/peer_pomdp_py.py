@@ -56,6 +56,9 @@ def parse_args(argv=None):
     ap.add_argument("--peer-tiger", choices=("shipped", "terminal"), default="shipped",
                     help="pomdp_py Tiger: the shipped resetting model (episodes stopped at "
                          "the first open) or the shipped classes with a terminal state")
+    ap.add_argument("--peer-tree-reuse", choices=("on", "off"), default="on",
+                    help="on: pomdp_py keeps the subtree after each real step (its default); "
+                         "off: every search starts on a fresh tree, as ours does")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the full results here")
     args = ap.parse_args(argv)
@@ -93,6 +96,7 @@ def main(argv=None):
         label, setting = DOMAINS[dom]
         e_ours = args.episodes_ours
         e_peer = args.episodes_peer
+        reuse = args.peer_tree_reuse == "on"
         if dom == "rocksample":
             e_ours = args.episodes_ours_rocksample or e_ours
             e_peer = args.episodes_peer_rocksample or e_peer
@@ -104,9 +108,10 @@ def main(argv=None):
         log(f"[{label}] pomdp_py: {e_peer} episodes x {args.sims} sims ...")
         if dom == "tiger":
             theirs = peer.run_peer_tiger(args.sims, e_peer, args.seed, args.peer_tiger,
-                                         progress=log)
+                                         progress=log, tree_reuse=reuse)
         else:
-            theirs = peer.run_peer_rocksample(args.sims, e_peer, args.seed, progress=log)
+            theirs = peer.run_peer_rocksample(args.sims, e_peer, args.seed, progress=log,
+                                              tree_reuse=reuse)
         ours.pop("traces", None)
         rows.append({"domain": dom, "label": label, "ours": ours, "peer": theirs,
                      "ratio_sims_per_second": peer.ratio(ours["sims_per_second"],
@@ -135,6 +140,7 @@ def main(argv=None):
     for r in rows:
         o, p = r["ours"], r["peer"]
         extra = f", peer Tiger model: {args.peer_tiger}" if r["domain"] == "tiger" else ""
+        extra += f", peer tree reuse: {args.peer_tree_reuse}"
         print(f"{r['label']}: ours {o['episodes']} eps in {o['wall_seconds']:.1f} s "
               f"(+{o['compile_seconds']:.1f} s compile), belief-empty {o['belief_empty_episodes']}; "
               f"peer {p['total_simulations']} sims in {p['planning_seconds']:.1f} s planning, "
