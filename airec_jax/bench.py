@@ -72,8 +72,9 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
 
 
 def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, seed=0,
-                 **options) -> dict:
-    """One search per lane from the initial belief: seconds per simulation."""
+                 min_seconds=2.0, **options) -> dict:
+    """One search per lane from the initial belief: seconds per simulation (the fastest
+    of as many runs as fit in ``min_seconds``)."""
     enable_compilation_cache()
     spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
     dom = spec.domain
@@ -86,20 +87,29 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
 
     def run(k, b, c, t):
         out = lane_search.search_lanes(dom, cfg, knobs, params, k, b, c, t, active)
-        return out.tree.node_visits[:, 0], out.tree.num_nodes
+        # Every tree step of a simulation visits one node, so the visit total over all
+        # nodes / N is the mean number of tree steps per simulation.
+        return out.tree.node_visits[:, 0], out.tree.num_nodes, out.tree.node_visits.sum()
 
     t0 = time.perf_counter()
     compiled = jax.jit(run).lower(keys, bel, cnt, table).compile()
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    visits, nodes = jax.block_until_ready(compiled(keys, bel, cnt, table))
-    wall = time.perf_counter() - t0
+    # A 1024-sim search takes tens of ms, where one timing is mostly noise: repeat it
+    # for at least ``min_seconds`` and keep the fastest run.
+    wall, spent, runs = None, 0.0, 0
+    while runs < 1 or spent < min_seconds:
+        t0 = time.perf_counter()
+        visits, nodes, tree_steps = jax.block_until_ready(compiled(keys, bel, cnt, table))
+        dt = time.perf_counter() - t0
+        wall, spent, runs = dt if wall is None else min(wall, dt), spent + dt, runs + 1
     assert int(visits.min()) == sims
     return {
         "mode": "search", "domain": domain, "setting": setting, "planner": planner,
         "sims": sims, "episodes": episodes, "wall_seconds": wall,
-        "compile_seconds": compile_s, "seconds_per_simulation": wall / (sims * episodes),
+        "compile_seconds": compile_s, "timed_runs": runs,
+        "seconds_per_simulation": wall / (sims * episodes),
         "sims_per_second": sims * episodes / wall, "max_nodes": int(nodes.max()),
+        "tree_steps_per_simulation": float(tree_steps) / (sims * episodes),
         "peak_memory_mb": peak_memory_mb(), "device": device_name(),
         "jax_version": jax.__version__, "git_commit": git_commit(),
     }

@@ -67,7 +67,8 @@ def main():
                 base = base or r["seconds_per_simulation"]
                 print(f"{domain:12s} N={n:7d}  {r['seconds_per_simulation'] * 1e6:8.2f} us/sim "
                       f"(x{r['seconds_per_simulation'] / base:.2f} of N={budgets[0]})  "
-                      f"nodes {r['max_nodes']}", flush=True)
+                      f"nodes {r['max_nodes']}, tree steps/sim "
+                      f"{r['tree_steps_per_simulation']:.1f}", flush=True)
     if "3" not in skip:
         print(f"== Part 3: planners at {sims} sims, 100 episodes (Maintenance medium) ==")
         base = None

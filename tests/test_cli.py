@@ -54,3 +54,12 @@ def test_bad_input_one_line_exit_2(args, needle):
     assert len(lines) == 1, p.stderr
     assert needle in lines[0], lines[0]
     assert "Traceback" not in p.stderr
+
+
+def test_bench_search_mode_reports_work_per_simulation():
+    from airec_jax.bench import bench_search
+    r = bench_search("tiger", None, "pomcp", 32, 2, min_seconds=0.0)
+    assert r["timed_runs"] == 1 and r["sims_per_second"] > 0
+    # Every simulation takes at least its root step; a 32-sim Tiger tree stays shallow.
+    assert 1.0 <= r["tree_steps_per_simulation"] <= 32
+    assert r["max_nodes"] <= 33
