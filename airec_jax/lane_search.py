@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from airec_jax import relevance, tree as tree_lib
 from airec_jax.search import (SearchOutput, discounted_suffix, path_returns, power_table,
-                               simulate_step)
+                               simulate_step, step_keys)
 from airec_jax.tree import EMPTY, ROOT
 
 HEAD = 16   # path entries always backed up (see Engine.backup)
@@ -98,7 +98,7 @@ def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
     """Choose the lane's action (UCB from its node's rows in the tree, or the rollout
     policy) and simulate it. Returns (action, next state, obs, reward, terminal)."""
     s, depth = lane.state, lane.depth
-    k_a, k_env = jax.random.split(jax.random.fold_in(lane.k_sim, depth))
+    k_a, k_env = step_keys(lane.k_sim, depth)
     legal = domain.legal_actions(s, params)
     a_tree = tree_lib.ucb_rows(k_a, n, value, nv, legal, knobs["exploration"], vn, vnv)
     a_roll = relevance.rollout_action(domain, cfg, k_a, s, params)
@@ -111,7 +111,7 @@ def _roll(domain, cfg, knobs, params, lane: Lane):
     """One rollout step of a lane outside the tree: exactly what :func:`_act` and
     :func:`_update` do for such a lane (same keys), without the tree's rows."""
     s, depth = lane.state, lane.depth
-    k_a, k_env = jax.random.split(jax.random.fold_in(lane.k_sim, depth))
+    k_a, k_env = step_keys(lane.k_sim, depth)
     a = relevance.rollout_action(domain, cfg, k_a, s, params)
     s2, _, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
     return (s2, depth + 1, term, lane.ret + lane.disc * r, lane.disc * domain.discount)
@@ -358,11 +358,8 @@ class Engine:
             roll = running & ~ends & ~lanes.in_tree
             s2, depth, term, ret, disc = jax.vmap(
                 lambda p, l: _roll(self.domain, self.cfg, self.knobs, p, l))(params, lanes)
-            sel = lambda new, old: jnp.where(
-                roll.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
-            lanes = lanes.replace(state=sel(s2, lanes.state), depth=sel(depth, lanes.depth),
-                                  term=sel(term, lanes.term), ret=sel(ret, lanes.ret),
-                                  disc=sel(disc, lanes.disc))
+            stepped = lanes.replace(state=s2, depth=depth, term=term, ret=ret, disc=disc)
+            lanes = where_lanes(roll, stepped, lanes, skip=PATH_FIELDS)
             ends = ends | (roll & (term | (depth >= self.D)))
         return lanes, ends
 

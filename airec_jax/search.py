@@ -40,6 +40,13 @@ class SearchOutput:
     table: tuple
 
 
+def step_keys(sim_key, depth):
+    """(action key, environment key) of a simulation's step at ``depth``. Every search
+    (the sequential reference and the lane engine, tree steps and rollouts) draws its
+    keys here, which is what makes them bit-identical."""
+    return jax.random.split(jax.random.fold_in(sim_key, depth))
+
+
 def simulate_step(domain, cfg, knobs, params, key, state, action):
     """One simulated robot step with the planner's (possibly shaped) reward."""
     nxt, obs, reward, done = domain.step(key, state, action, params)
@@ -65,7 +72,7 @@ def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap, g):
     )
 
     def body(c):
-        k_sel, k_env = jax.random.split(jax.random.fold_in(sim_key, c["depth"]))
+        k_sel, k_env = step_keys(sim_key, c["depth"])
         node, s, depth = c["node"], c["state"], c["depth"]
         legal = domain.legal_actions(s, params)
         a = tree_lib.ucb_action(k_sel, tree, node, legal, knobs["exploration"])
@@ -105,7 +112,7 @@ def rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
 
     def body(c):
         s, d, _, ret, disc = c
-        k_pol, k_env = jax.random.split(jax.random.fold_in(sim_key, d))
+        k_pol, k_env = step_keys(sim_key, d)
         a = relevance.rollout_action(domain, cfg, k_pol, s, params)
         s2, _, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
         return s2, d + 1, term, ret + disc * r, disc * gamma
