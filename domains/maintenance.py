@@ -5,8 +5,11 @@ active0..5]. The dead P(needed) variables are dropped (DOMAINS.md A6: nothing re
 """
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from airec_jax.domain import Domain, coin, noisy_fields
 
@@ -33,6 +36,84 @@ EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
 
 def obs_index(act, pose, out):
     return 8 * act + 4 * pose + out
+
+
+# ---- the compact state and the tick as a table (see Maintenance._step) ----------------
+# Inside a step the state is one int32 of bit fields. A tick reads the 10 head bits and
+# present[0..2] (bits 0..12, adjacent on purpose) and three coins, so it is one lookup in a
+# 2^16-entry table of the rules' results; the needed bookkeeping and the missing-tool
+# penalty are a few shifts and masks. XLA fuses a tick into one or two kernels, against
+# about 60 ops for the rules as written (a kernel each, when not fused, on a CPU).
+_HEAD = (("act", 0, 3), ("pose", 3, 1), ("out", 4, 2), ("ok0", 6, 1), ("ok1", 7, 1),
+         ("insp0", 8, 1), ("insp1", 9, 1))       # (field, first bit, bits)
+HEAD_BITS = 10
+PRESENT_SHIFT, NEEDED_SHIFT, PENALTY_SHIFT = 10, 16, 22   # 6, 6 and 5 bits
+TOOLS_MASK = (1 << NUM_TOOLS) - 1
+TICK_INDEX_BITS = HEAD_BITS + 3                           # head + present[0..2]
+
+
+def _bits(x, shift, width):
+    return jnp.right_shift(x, shift) & ((1 << width) - 1)
+
+
+def _mask(flags):
+    """int32[6] 0/1 flags -> a 6-bit mask."""
+    return jnp.sum(jnp.left_shift(flags, jnp.arange(NUM_TOOLS)))
+
+
+def _flags(mask):
+    """A 6-bit mask -> int32[6] 0/1 flags."""
+    return (jnp.right_shift(mask, jnp.arange(NUM_TOOLS)) & 1).astype(jnp.int32)
+
+
+def compact(f):
+    """Unpacked fields -> the compact state (penalty counter 0)."""
+    c = _mask(f["present"]) << PRESENT_SHIFT | _mask(f["needed"]) << NEEDED_SHIFT
+    for name, shift, _ in _HEAD:
+        c = c | jnp.left_shift(f[name], shift)
+    return c
+
+
+def expand(c, active):
+    """The compact state (and the untouched active flags) -> unpacked fields."""
+    f = {name: _bits(c, shift, width) for name, shift, width in _HEAD}
+    return dict(f, present=_flags(_bits(c, PRESENT_SHIFT, NUM_TOOLS)),
+                needed=_flags(_bits(c, NEEDED_SHIFT, NUM_TOOLS)), active=active)
+
+
+@functools.lru_cache(maxsize=None)
+def tick_table():
+    """int32[2^16]: entry ``(c & (2^13 - 1)) << 3 | coin bits`` holds the result of
+    :meth:`Maintenance._tick_rules` on compact state c: the new head bits, req + 1 at bit
+    10 (the tool the new activity requires, -1 none) and the terminal flag at bit 12.
+    Built once, by running the rules themselves on every input, outside any trace
+    (indices with an invalid act, 5..7, are never read)."""
+    with jax.ensure_compile_time_eval():
+        i = jnp.arange(1 << (TICK_INDEX_BITS + 3), dtype=jnp.int32)
+        c, bits = jnp.right_shift(i, 3), i & 7
+        f = jax.vmap(expand, in_axes=(0, None))(c, jnp.zeros((NUM_TOOLS,), jnp.int32))
+        coins = (bits & 1 > 0, bits & 2 > 0, bits & 4 > 0)
+        g, complete, req = jax.vmap(Maintenance._tick_rules)(coins, f)
+        code = (req + 1) << HEAD_BITS | complete.astype(jnp.int32) << (HEAD_BITS + 2)
+        for name, shift, _ in _HEAD:
+            code = code | jnp.left_shift(g[name], shift)
+        return np.asarray(code, np.int32)
+
+
+def compact_tick(c, coins, penalise):
+    """One worker tick of compact state c from its coin bits (int32 0..7), through the
+    table. With ``penalise`` the missing-tool count after the tick is added to the
+    penalty counter. Returns (c', terminal)."""
+    code = jnp.asarray(tick_table())[(c & ((1 << TICK_INDEX_BITS) - 1)) << 3 | coins]
+    req = _bits(code, HEAD_BITS, 2) - 1
+    tool = jnp.maximum(req, 0)
+    newly = (req >= 0) & (_bits(c, PRESENT_SHIFT + tool, 1) == 0)
+    c = (c & ~((1 << HEAD_BITS) - 1)) | (code & ((1 << HEAD_BITS) - 1))
+    c = jnp.where(newly, c | jnp.left_shift(1, NEEDED_SHIFT + tool), c)
+    missing = jax.lax.population_count(
+        _bits(c, NEEDED_SHIFT, NUM_TOOLS) & ~_bits(c, PRESENT_SHIFT, NUM_TOOLS))
+    c = jnp.where(penalise, c + jnp.left_shift(missing, PENALTY_SHIFT), c)
+    return c, _bits(code, HEAD_BITS + 2, 1) == 1
 
 
 class Maintenance(Domain):
@@ -82,11 +163,30 @@ class Maintenance(Domain):
         f, done = self._tick(u, self.unpack(s), params)
         return self.pack(f), done
 
-    def _tick(self, u, f, params):
-        """One worker tick (DOMAINS.md A2): transition, outcome, needed bookkeeping.
-
-        u: float32[2] uniforms; f: unpacked fields. Returns (fields', terminal)."""
+    @staticmethod
+    def _coins(u, params):
+        """The tick's three Bernoulli draws from its two uniforms, as bits of an int32:
+        u[0] < 0.5 (the new pose), u[0] < e (the compartment inspection's conclusion),
+        u[1] < e (the screw)."""
         e = params["expertise"]
+        return (coin(u[0], 0.5).astype(jnp.int32) | coin(u[0], e).astype(jnp.int32) << 1
+                | coin(u[1], e).astype(jnp.int32) << 2)
+
+    def _tick(self, u, f, params):
+        """One worker tick (DOMAINS.md A2) on unpacked fields: the rules of
+        :meth:`_tick_rules`, evaluated through their table (:func:`compact_tick`).
+        u: float32[2] uniforms. Returns (fields', terminal)."""
+        c, done = compact_tick(compact(f), self._coins(u, params), False)
+        return expand(c, f["active"]), done
+
+    @staticmethod
+    def _tick_rules(coins, f):
+        """One worker tick (DOMAINS.md A2), as written in the model: transition, outcome,
+        needed bookkeeping. coins: the three draws (u[0] < 0.5, u[0] < e, u[1] < e) as
+        bools; f: unpacked fields. Returns (fields', terminal, req) with req the tool the
+        new activity requires (-1: none). The planner runs it through its table
+        (:func:`tick_table`); tests check the two agree."""
+        c_half, c_e0, c_e1 = coins
         act, pose, out = f["act"], f["pose"], f["out"]
         ok0, ok1 = f["ok0"] == 1, f["ok1"] == 1
         complete = ok0 & (f["insp0"] == 1) & ok1 & (f["insp1"] == 1)
@@ -95,10 +195,9 @@ class Maintenance(Domain):
         c_insp = (act == INSPECT) & (pose == COMPARTMENT)
         b_insp = (act == INSPECT) & (pose == BOARD)
         new_act = jnp.where(act == NONE, INSPECT, act)
-        new_pose = jnp.where(act == NONE, jnp.where(coin(u[0], 0.5), BOARD, COMPARTMENT),
-                             pose)
-        new_act = jnp.where(c_insp & (out == OK) & coin(u[0], e), NONE, new_act)
-        new_act = jnp.where(c_insp & (out == NOT_OK) & coin(u[0], e), SCREW, new_act)
+        new_pose = jnp.where(act == NONE, jnp.where(c_half, BOARD, COMPARTMENT), pose)
+        new_act = jnp.where(c_insp & (out == OK) & c_e0, NONE, new_act)
+        new_act = jnp.where(c_insp & (out == NOT_OK) & c_e0, SCREW, new_act)
         new_act = jnp.where((act == SCREW) & (pose == COMPARTMENT), INSPECT, new_act)
         new_act = jnp.where(b_insp & (out == OK), NONE, new_act)
         new_act = jnp.where(b_insp & (out == NOT_OK), REPLACE, new_act)
@@ -110,7 +209,7 @@ class Maintenance(Domain):
         present = f["present"] == 1
         in_c = (new_act == INSPECT) & (new_pose == COMPARTMENT)
         sc = (new_act == SCREW) & (new_pose == COMPARTMENT)
-        screw_ok = sc & present[0] & coin(u[1], e)
+        screw_ok = sc & present[0] & c_e1
         in_b = (new_act == INSPECT) & (new_pose == BOARD)
         rp = (new_act == REPLACE) & (new_pose == BOARD)
         n_out = jnp.int32(OUT_NONE)
@@ -131,11 +230,7 @@ class Maintenance(Domain):
             insp0=jnp.where(in_b & present[1], 1, f["insp0"]),
             insp1=jnp.where(in_c, 1, f["insp1"]),
             present=f["present"], needed=jnp.where(newly, 1, f["needed"]),
-            active=f["active"]), complete
-
-    @staticmethod
-    def _missing(f):
-        return jnp.sum((f["needed"] == 1) & (f["present"] == 0)).astype(jnp.float32)
+            active=f["active"]), complete, req
 
     def _perceive(self, u3, f, params):
         """Noisy reading of the triple from 3 uniforms: (obs index, perceived outcome)."""
@@ -147,53 +242,47 @@ class Maintenance(Domain):
 
     def step(self, key, state, action, params):
         u = jax.random.uniform(key, (self.STEP_UNIFORMS,))
-        f, z, r, done = self._step(u, self.unpack(state), action, params)
-        return self.pack(f), z, r, done
+        return self._step(u, state, action, params)
 
-    def _step(self, u, f0, action, params):
+    def _step(self, u, state, action, params):
+        """One step of a packed state from its uniforms u (float32[STEP_UNIFORMS]), on the
+        compact state (see :func:`compact_tick`); unrolled, as the ticks are cheap."""
         action = jnp.asarray(action, jnp.int32)
         is_bring = action > PERCEIVE
         j = jnp.clip(action - 1, 0, NUM_TOOLS - 1)
         cost = jnp.asarray(FETCH_COST, jnp.int32)[j]
         u_ticks = u[:2 * (MAX_TRAVEL + 1)].reshape(MAX_TRAVEL + 1, 2)
+        f0 = self.unpack(state)
 
         # Perceive: the reading is of the pre-tick worker state.
         z_perc, out_perc = self._perceive(u[2 * (MAX_TRAVEL + 1):], f0, params)
         r = jnp.where(is_bring, 0.0, -0.5 - 2.0 * (out_perc == FAIL))
 
-        # Bring: travel ticks (terminal flags ignored), penalty after each. A loop, not an
-        # unrolled block: this step is inlined in many places (tree, rollouts, PGS
-        # look-ahead, local moves) and unrolling multiplies compile time (to many
-        # minutes). The carry is the packed state, one array: a dict carry costs a copy
-        # per field and iteration, which made the loop as dear as the rest of a search step.
-        def travel(t, c):
-            s, r = c
-            f = self.unpack(s)
-            ticked, _ = self._tick(u_ticks[t], f, params)
-            on = is_bring & (t < cost)
-            f = jax.tree.map(lambda new, old: jnp.where(on, new, old), ticked, f)
-            return self.pack(f), r - jnp.where(on, 2.0 * self._missing(f), 0.0)
-
-        s, r = jax.lax.fori_loop(0, MAX_TRAVEL, travel, (self.pack(f0), r))
-        f = self.unpack(s)
-        onehot = jnp.arange(NUM_TOOLS) == j
-        was_present = jnp.sum(jnp.where(onehot, f["present"], 0)) == 1
-        needed_j = jnp.sum(jnp.where(onehot, f["needed"], 0)) == 1
+        # Bring: travel ticks (terminal flags ignored), a missing-tool penalty after each
+        # (counted in the compact state, so the chain stays one int32 per lane).
+        c = compact(f0)
+        for t in range(MAX_TRAVEL):
+            c2, _ = compact_tick(c, self._coins(u_ticks[t], params), True)
+            c = jnp.where(is_bring & (t < cost), c2, c)
+        missing = _bits(c, PENALTY_SHIFT, 5).astype(jnp.float32)
+        present = jnp.left_shift(1, PRESENT_SHIFT + j)
+        was_present = (c & present) != 0
+        needed_j = (c & jnp.left_shift(1, NEEDED_SHIFT + j)) != 0
         deliver = jnp.where(was_present, -10.0, jnp.where(needed_j, 5.0, -10.0))
-        r = r + jnp.where(is_bring, deliver, 0.0)
-        f = dict(f, present=jnp.where(is_bring & onehot, 1, f["present"]))
+        r = r - 2.0 * missing + jnp.where(is_bring, deliver, 0.0)
+        c = jnp.where(is_bring, c | present, c)
 
         # Regular tick: decides termination; no missing-tool penalty.
-        f, done = self._tick(u_ticks[MAX_TRAVEL], f, params)
+        c, done = compact_tick(c, self._coins(u_ticks[MAX_TRAVEL], params), False)
         r = r + jnp.where(done, 10.0, 0.0)
         z = jnp.where(is_bring, BRING_OBS, z_perc).astype(jnp.int32)
-        return f, z, r.astype(jnp.float32), done
+        return self.pack(expand(c, f0["active"])), z, r.astype(jnp.float32), done
 
     def local_move(self, key, prev_state, action, obs, params):
         """DOMAINS.md A8: step, flip one element's ok, one extra tick, validate."""
         u = jax.random.uniform(key, (self.STEP_UNIFORMS + 6,))
-        f, _, _, _ = self._step(u[:self.STEP_UNIFORMS], self.unpack(prev_state), action,
-                                params)
+        s, _, _, _ = self._step(u[:self.STEP_UNIFORMS], prev_state, action, params)
+        f = self.unpack(s)
         v = u[self.STEP_UNIFORMS:]
         board = coin(v[0], 0.5)
         f = dict(f, ok0=jnp.where(board, 1 - f["ok0"], f["ok0"]),
@@ -232,12 +321,12 @@ class Maintenance(Domain):
         useful = jnp.arange(3)
         cost = jnp.asarray(FETCH_COST, jnp.int32)[:3]
 
-        def becomes_needed(j, uj, c):
-            def travel(t, s):          # packed carry, as in _step
-                ticked, _ = self._tick(uj[t], self.unpack(s), params)
-                return jnp.where(t < c, self.pack(ticked), s)
-            g = self.unpack(jax.lax.fori_loop(0, MAX_TRAVEL, travel, state))
-            return jnp.sum(jnp.where(jnp.arange(NUM_TOOLS) == j, g["needed"], 0)) == 1
+        def becomes_needed(j, uj, cost_j):
+            c = compact(f)
+            for t in range(MAX_TRAVEL):    # unrolled, as in _step
+                c2, _ = compact_tick(c, self._coins(uj[t], params), False)
+                c = jnp.where(t < cost_j, c2, c)
+            return (c & jnp.left_shift(1, NEEDED_SHIFT + j)) != 0
 
         needed_after = jax.vmap(becomes_needed)(useful, u, cost)
         absent = f["present"][:3] == 0

@@ -190,3 +190,85 @@ def test_pgs_and_incremental_delta():
     c = DOM.apply_features(s, jnp.array([True, False, True, True, True, True]))
     assert np.asarray(DOM.pgs_candidates(c, params())).tolist() == [
         True, True, False, True, True, True, True]
+
+
+# ---- the table-driven tick against the rules as written ---------------------------------
+def random_states(n, seed):
+    """n packed states with every field drawn uniformly over its range."""
+    rng = np.random.default_rng(seed)
+    s = np.zeros((n, M.STATE_SIZE), np.int32)
+    s[:, M.ACT] = rng.integers(0, 5, n)
+    s[:, M.POSE] = rng.integers(0, 2, n)
+    s[:, M.OUT] = rng.integers(0, 4, n)
+    s[:, M.OK0:] = rng.integers(0, 2, (n, M.STATE_SIZE - M.OK0))
+    return jnp.asarray(s)
+
+
+def rules_tick(u, f, e):
+    coins = (u[0] < 0.5, u[0] < e, u[1] < e)
+    g, done, _ = M.Maintenance._tick_rules(coins, f)
+    return g, done
+
+
+def rules_step(u, s, action, p):
+    """DOMAINS.md A1-A3 written out with the rules (loops and fields, no table)."""
+    f0 = DOM.unpack(s)
+    is_bring = action > M.PERCEIVE
+    j = jnp.clip(action - 1, 0, 5)
+    cost = jnp.asarray(M.FETCH_COST)[j]
+    ut = u[:12].reshape(6, 2)
+    z_perc, out_perc = DOM._perceive(u[12:], f0, p)
+    r = jnp.where(is_bring, 0.0, -0.5 - 2.0 * (out_perc == M.FAIL))
+
+    def travel(t, c):      # a loop: the rules unrolled five times compile for minutes
+        f, r = c
+        ticked, _ = rules_tick(ut[t], f, p["expertise"])
+        on = is_bring & (t < cost)
+        f = jax.tree.map(lambda a, b: jnp.where(on, a, b), ticked, f)
+        missing = jnp.sum((f["needed"] == 1) & (f["present"] == 0)).astype(jnp.float32)
+        return f, r - jnp.where(on, 2.0 * missing, 0.0)
+
+    f, r = jax.lax.fori_loop(0, M.MAX_TRAVEL, travel, (f0, r))
+    was_present, needed_j = f["present"][j] == 1, f["needed"][j] == 1
+    r = r + jnp.where(is_bring, jnp.where(was_present, -10.0, jnp.where(needed_j, 5.0, -10.0)),
+                      0.0)
+    f = dict(f, present=jnp.where(is_bring & (jnp.arange(6) == j), 1, f["present"]))
+    f, done = rules_tick(ut[6], f, p["expertise"])
+    r = r + jnp.where(done, 10.0, 0.0)
+    z = jnp.where(is_bring, M.BRING_OBS, z_perc)
+    return DOM.pack(f), z, r, done
+
+
+def test_compact_state_round_trip():
+    s = random_states(5000, 0)
+    back = jax.vmap(lambda x: DOM.pack(M.expand(M.compact(DOM.unpack(x)),
+                                                DOM.unpack(x)["active"])))(s)
+    assert np.array_equal(np.asarray(back), np.asarray(s))
+
+
+@pytest.mark.parametrize("e", [0.5, 0.75, 0.3, 0.95])
+def test_table_tick_equals_rules(e):
+    # Every (act, pose, out, ok, insp, present[0..2]) with random other fields, each with
+    # uniforms covering all three coins' outcomes.
+    n = 40_000
+    s = random_states(n, 1)
+    u = jax.random.uniform(jax.random.PRNGKey(2), (n, 2))
+    p = params(e)
+    table = jax.jit(jax.vmap(lambda u, s: DOM.worker_tick(u, s, p)))(u, s)
+    rules = jax.jit(jax.vmap(lambda u, s: (lambda g, d: (DOM.pack(g), d))(
+        *rules_tick(u, DOM.unpack(s), p["expertise"]))))(u, s)
+    for a, b in zip(table, rules):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("e", [0.5, 0.9])
+def test_step_equals_rules_step(e):
+    n = 40_000
+    s = random_states(n, 3)
+    u = jax.random.uniform(jax.random.PRNGKey(4), (n, DOM.STEP_UNIFORMS))
+    a = jnp.asarray(np.random.default_rng(5).integers(0, 7, n), jnp.int32)
+    p = params(e)
+    ours = jax.jit(jax.vmap(lambda u, s, a: DOM._step(u, s, a, p)))(u, s, a)
+    ref = jax.jit(jax.vmap(lambda u, s, a: rules_step(u, s, a, p)))(u, s, a)
+    for x, y in zip(ours, ref):
+        assert np.array_equal(np.asarray(x), np.asarray(y))
