@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from airec_jax.domain import Domain, coin, randint_from
 
@@ -53,6 +54,9 @@ class RockSample(Domain):
                 f"{sorted(LAYOUTS)}")
         self.n, self.k = int(n), int(k)
         self.start, self.rocks = LAYOUTS[(n, k)]
+        self._cell_rock = np.full((n * n,), -1, np.int32)     # cell x * n + y -> rock, -1
+        for i, (rx, ry) in enumerate(self.rocks):
+            self._cell_rock[rx * n + ry] = i
         self.num_actions = CHECK0 + self.k
         self.state_size = Q0 + self.k
         self.action_names = (("north", "south", "east", "west", "sample")
@@ -69,9 +73,13 @@ class RockSample(Domain):
         return jnp.asarray(self.rocks, jnp.int32)          # int32[k, 2]
 
     def _rock_here(self, state):
-        """(on_rock bool, index int32) of the rock under the robot (index 0 if none)."""
-        at = jnp.all(self._rock_xy() == state[X:Y + 1], axis=-1)
-        return jnp.any(at), jnp.argmax(at).astype(jnp.int32)
+        """(on_rock bool, index int32) of the rock under the robot (index 0 if none).
+
+        A lookup in a constant cell -> rock table: one gather per lane, where comparing
+        against every rock cost a compare, two reductions and a slice (a kernel each in
+        the search's inner loop)."""
+        idx = jnp.asarray(self._cell_rock)[state[X] * self.n + state[Y]]
+        return idx >= 0, jnp.maximum(idx, 0)
 
     def _check(self, u, state, i):
         """Noisy check of rock i from one uniform: OBS_GOOD / OBS_BAD."""
@@ -110,7 +118,7 @@ class RockSample(Domain):
         good_here = on_rock & (state[Q0 + here] == 1)
         r_sample = jnp.where(good_here, 10.0, -10.0)
         q = state[Q0:]
-        q = jnp.where(is_sample & good_here, q.at[here].set(0), q)
+        q = jnp.where(is_sample & good_here & (jnp.arange(self.k) == here), 0, q)
 
         # Check.
         is_check = action >= CHECK0
