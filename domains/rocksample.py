@@ -12,9 +12,11 @@ north, south or west side (masked illegal) leaves the robot in place.
 """
 from __future__ import annotations
 
+import functools
+import operator
+
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from airec_jax.domain import Domain, coin, randint_from
 
@@ -54,9 +56,6 @@ class RockSample(Domain):
                 f"{sorted(LAYOUTS)}")
         self.n, self.k = int(n), int(k)
         self.start, self.rocks = LAYOUTS[(n, k)]
-        self._cell_rock = np.full((n * n,), -1, np.int32)     # cell x * n + y -> rock, -1
-        for i, (rx, ry) in enumerate(self.rocks):
-            self._cell_rock[rx * n + ry] = i
         self.num_actions = CHECK0 + self.k
         self.state_size = Q0 + self.k
         self.action_names = (("north", "south", "east", "west", "sample")
@@ -72,14 +71,18 @@ class RockSample(Domain):
     def _rock_xy(self):
         return jnp.asarray(self.rocks, jnp.int32)          # int32[k, 2]
 
-    def _rock_here(self, state):
-        """(on_rock bool, index int32) of the rock under the robot (index 0 if none).
+    def _on_rock(self, state):
+        """bool per rock (a Python list): the robot stands on it. Scalar compares against
+        the constant positions, unrolled: they fuse into whatever reads them, where a
+        table lookup or a reduction over rocks is a kernel of its own on every step."""
+        x, y = state[X], state[Y]
+        return [(x == rx) & (y == ry) for rx, ry in self.rocks]
 
-        A lookup in a constant cell -> rock table: one gather per lane, where comparing
-        against every rock cost a compare, two reductions and a slice (a kernel each in
-        the search's inner loop)."""
-        idx = jnp.asarray(self._cell_rock)[state[X] * self.n + state[Y]]
-        return idx >= 0, jnp.maximum(idx, 0)
+    def _rock_here(self, state):
+        """(on_rock bool, index int32) of the rock under the robot (index 0 if none)."""
+        on = self._on_rock(state)
+        return functools.reduce(operator.or_, on), sum(
+            jnp.where(m, i, 0) for i, m in enumerate(on)).astype(jnp.int32)
 
     def _check(self, u, state, i):
         """Noisy check of rock i from one uniform: OBS_GOOD / OBS_BAD."""
@@ -113,12 +116,13 @@ class RockSample(Domain):
         exits = (action == EAST) & (x == n - 1)
 
         # Sample.
-        on_rock, here = self._rock_here(state)
+        on = self._on_rock(state)
         is_sample = action == SAMPLE
-        good_here = on_rock & (state[Q0 + here] == 1)
+        good = [m & (state[Q0 + i] == 1) for i, m in enumerate(on)]
+        good_here = functools.reduce(operator.or_, good)
         r_sample = jnp.where(good_here, 10.0, -10.0)
         q = state[Q0:]
-        q = jnp.where(is_sample & good_here & (jnp.arange(self.k) == here), 0, q)
+        q = jnp.where(is_sample & jnp.stack(good), 0, q)
 
         # Check.
         is_check = action >= CHECK0
