@@ -47,8 +47,9 @@ def obs_index(act, pose, out):
 _HEAD = (("act", 0, 3), ("pose", 3, 1), ("out", 4, 2), ("ok0", 6, 1), ("ok1", 7, 1),
          ("insp0", 8, 1), ("insp1", 9, 1))       # (field, first bit, bits)
 HEAD_BITS = 10
-PRESENT_SHIFT, NEEDED_SHIFT, PENALTY_SHIFT = 10, 16, 22   # 6, 6 and 5 bits
-TOOLS_MASK = (1 << NUM_TOOLS) - 1
+# present, needed: 6 bits each; the penalty counter, 5 bits, holds the missing-tool
+# count summed over a step's travel ticks: at most 5 ticks * 6 tools = 30.
+PRESENT_SHIFT, NEEDED_SHIFT, PENALTY_SHIFT = 10, 16, 22
 TICK_INDEX_BITS = HEAD_BITS + 3                           # head + present[0..2]
 
 
