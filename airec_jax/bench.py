@@ -64,7 +64,7 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
         "runner": "lockstep" if lockstep else "stream", "lanes_per_device": lanes_used,
         "rollout_burst": cfg.burst(dom),
         "devices": devices,
-        "wall_seconds": best, "compile_seconds": compile_s,
+        "repeats": repeats, "wall_seconds": best, "compile_seconds": compile_s,
         "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
         "peak_memory_mb": peak_memory_mb(), "device": device_name(),
         "jax_version": jax.__version__, "git_commit": git_commit(),

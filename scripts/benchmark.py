@@ -4,6 +4,7 @@
   python scripts/benchmark.py                 # batch curve + flat time-per-simulation
   python scripts/benchmark.py --quick         # smaller budgets (a few minutes)
   python scripts/benchmark.py --json results/bench/cpu.json
+  python scripts/benchmark.py --domains maintenance --batches 100,200,400 --repeats 5 --skip 2,3,4
 
 Part 1: Maintenance, Assembly and RockSample(7,8), POMCP, 1024 sims, with 1, 16 and 100
         episodes batched (the streaming runner, sharded over all CPU cores), and for
@@ -38,7 +39,22 @@ def main():
     ap.add_argument("--skip", default="", help="comma list of parts to skip: 1,2,3,4")
     ap.add_argument("--domains", default="maintenance,assembly,rocksample",
                     help="domains for parts 1 and 2 (comma list)")
+    ap.add_argument("--batches", default="1,16,100",
+                    help="episode batch sizes of part 1 (comma list)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="time each episode batch this many times and keep the fastest "
+                         "(a 100-episode Maintenance batch runs in ~3 s, where one timing "
+                         "varies by +-15%% on a shared machine)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats must be a positive integer, got {args.repeats}")
+    try:
+        batches = [int(b) for b in args.batches.split(",") if b]
+    except ValueError:
+        batches = []
+    if not batches or min(batches) < 1:
+        ap.error(f"--batches must be a comma list of positive integers, got {args.batches!r}")
+    rep = {"repeats": args.repeats}
     skip = set(args.skip.split(",")) - {""}
     domains = [d for d in args.domains.split(",") if d]
     rows = []
@@ -46,11 +62,11 @@ def main():
     if "1" not in skip:
         print(f"== Part 1: POMCP, {sims} sims, episodes batched ==")
         for domain in domains:
-            runs = [(1, False), (16, False), (100, False)]
+            runs = [(b, False) for b in batches]
             if domain == "maintenance":
                 runs.append((100, True))
             for b, lockstep in runs:
-                r = bench_episodes(domain, None, "pomcp", sims, b, lockstep=lockstep)
+                r = bench_episodes(domain, None, "pomcp", sims, b, lockstep=lockstep, **rep)
                 rows.append(r)
                 print(f"{domain:12s} B={b:4d} {r['runner']:8s} {r['devices']} dev x "
                       f"{r['lanes_per_device']:3d} lanes  {r['sims_per_second']:10.0f} sims/s  "
@@ -73,7 +89,7 @@ def main():
         print(f"== Part 3: planners at {sims} sims, 100 episodes (Maintenance medium) ==")
         base = None
         for planner in ("pomcp", "pgs", "rage"):
-            r = bench_episodes("maintenance", None, planner, sims, 100)
+            r = bench_episodes("maintenance", None, planner, sims, 100, **rep)
             rows.append(r)
             base = base or r["sims_per_second"]
             print(f"{planner:6s} {r['sims_per_second']:10.0f} sims/s "
@@ -88,7 +104,8 @@ def main():
                 continue
             base = None
             for burst in (1, default):
-                r = bench_episodes(domain, None, "pomcp", sims, 100, rollout_burst=burst)
+                r = bench_episodes(domain, None, "pomcp", sims, 100, rollout_burst=burst,
+                                   **rep)
                 rows.append(r)
                 base = base or r["sims_per_second"]
                 print(f"{domain:12s} burst {burst}  {r['sims_per_second']:10.0f} sims/s "
