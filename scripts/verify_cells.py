@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Rerun committed sweep cells on the current code and compare them episode by episode.
+
+  python3 scripts/verify_cells.py results/checks_m/cells/maintenance-medium-pomcp-1024.json
+  python3 scripts/verify_cells.py results/checks_m/cells/*-256.json
+
+A change meant to be behaviour-preserving (a faster domain step, a new schedule of the
+lanes) must reproduce every committed cell bit for bit: same per-episode discounted
+returns, undiscounted returns and step counts. Prints one line per cell (IDENTICAL, or
+DIFFERENT with the number of differing episodes and the largest return difference) and
+exits with 1 if any cell differs, 2 if a file cannot be used.
+"""
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+
+use_all_cpu_cores()
+
+from airec_jax import sweep  # noqa: E402
+from airec_jax.runner import run_cell  # noqa: E402
+
+COMPARED = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("cells", nargs="+", help="cell JSON files written by airec sweep")
+    args = ap.parse_args()
+    records = []
+    for path in args.cells:
+        rec, problem = sweep.read_cell_file(path)
+        if problem:
+            print(f"{path}: cannot use this file: {problem}", file=sys.stderr)
+            sys.exit(2)
+        records.append((path, rec))
+    differing = 0
+    for path, rec in records:
+        cell = rec["cell"]
+        t0 = time.perf_counter()
+        new = run_cell(cell["domain"], cell["setting"], cell["planner"], cell["sims"],
+                       cell["episodes"], cell["seed"], particles=cell["particles"],
+                       first_episode=cell["first_episode"], **cell["options"])
+        wall = time.perf_counter() - t0
+        bad = [i for i in range(len(rec["episode_returns"]))
+               if any(new[k][i] != rec[k][i] for k in COMPARED)]
+        if bad:
+            differing += 1
+            worst = max(abs(new["episode_returns"][i] - rec["episode_returns"][i]) for i in bad)
+            verdict = (f"DIFFERENT in {len(bad)} of {len(rec['episode_returns'])} episodes "
+                       f"(largest return difference {worst:.6g})")
+        else:
+            verdict = "IDENTICAL"
+        print(f"{os.path.basename(path)}: {verdict}; mean {new['discounted_return_mean']:.6f} "
+              f"(committed {rec['discounted_return_mean']:.6f}, commit "
+              f"{rec.get('git_commit', '?')[:7]}); {wall:.0f} s", flush=True)
+    sys.exit(1 if differing else 0)
+
+
+if __name__ == "__main__":
+    main()
