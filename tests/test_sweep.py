@@ -327,3 +327,26 @@ def test_presets():
     for name in ("paper", "quick", "smoke"):                        # configs/ mirror presets
         path = os.path.join(REPO, "configs", f"{name}.toml")
         assert sweep.load_config(path) == sweep.parse_config(presets.get(name), name)
+
+
+def test_verify_cells_script_reproduces_and_flags_changes(tmp_path):
+    # scripts/verify_cells.py: a fresh cell reproduces exactly; a tampered copy and a
+    # broken file are reported with exit codes 1 and 2.
+    cfg = tmp_path / "one.toml"
+    cfg.write_text(TIGER_TOML.replace(f"sims = {TIGER_SIMS}", "sims = [8]"))
+    out = tmp_path / "out"
+    assert run_sweep_proc(cfg, out).returncode == 0
+    path = cell_files(out)["tiger-default-pomcp-8"]
+    script = [sys.executable, os.path.join(REPO, "scripts", "verify_cells.py")]
+    ok = subprocess.run(script + [path], capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0 and "IDENTICAL" in ok.stdout, ok.stdout + ok.stderr
+    rec = json.load(open(path))
+    rec["episode_steps"][0] += 1
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(rec))
+    diff = subprocess.run(script + [str(bad)], capture_output=True, text=True, timeout=300)
+    assert diff.returncode == 1 and "DIFFERENT in 1 of 8 episodes" in diff.stdout
+    broken = tmp_path / "broken.json"
+    broken.write_text("{")
+    err = subprocess.run(script + [str(broken)], capture_output=True, text=True, timeout=300)
+    assert err.returncode == 2 and "corrupt JSON" in err.stderr
