@@ -33,10 +33,11 @@ _RESULT_FIELDS = ("t", "done", "fallback", "disc_ret", "undisc_ret", "actions",
 
 def default_lanes(episodes: int, platform: str | None = None) -> int:
     """Lanes for ``episodes`` on one device. On a CPU a lane step is scalar work, so wide
-    lanes buy little and cost cache (measured, Maintenance 1024 sims, 50 episodes per core:
-    4 lanes 73k, 8 lanes 74k, 16 lanes 62k, 25 lanes 48k sims/s); 8 also keeps several
-    episodes per lane, which balances the lanes' work. An accelerator needs width: one lane
-    per episode."""
+    lanes buy little and idle lanes at the end of a batch cost as much as busy ones
+    (measured, Maintenance 1024 sims, 50 episodes per core, fastest of 5: 4 lanes 95k,
+    6 lanes 98k, 8 lanes 126k, 12 lanes 120k sims/s; `airec bench --domain maintenance
+    --episodes 100 --repeats 5 --lanes L`); 8 also keeps several episodes per lane, which
+    balances the lanes' work. An accelerator needs width: one lane per episode."""
     platform = platform or jax.default_backend()
     cap = 8 if platform == "cpu" else episodes
     return max(1, min(episodes, cap))
