@@ -18,7 +18,9 @@ needs only 3 uniforms (one noisy reading) and a local move 9; each is one random
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -102,8 +104,13 @@ PAPER_LAYOUT = Layout(
 
 
 def _pick(v, i):
-    """v[i] for a traced index, as a one-hot sum (cheaper than a gather under vmap)."""
-    return jnp.sum(jnp.where(jnp.arange(v.shape[0]) == i, v, 0))
+    """v[i] for a traced index (0 if i is out of range), as a select chain unrolled over
+    the short static axis: elementwise, so it fuses into its readers, where a gather or a
+    one-hot sum is a kernel of its own on a CPU. Equal to the one-hot sum bit for bit."""
+    out = jnp.where(i == 0, v[0], 0)
+    for j in range(1, v.shape[0]):
+        out = jnp.where(i == j, v[j], out)
+    return out
 
 
 def _put(v, i, x):
@@ -313,7 +320,8 @@ class Assembly(Domain):
 
         at_r = is_restock & (jnp.arange(kc) == action - self.restock_action0)
         over = f["stock"] > CAPACITY - REFILL
-        r = jnp.where(is_restock, jnp.where(jnp.any(at_r & over), -5.0, -2.0),
+        over_r = _pick(over, action - self.restock_action0) == 1    # no reduction kernel
+        r = jnp.where(is_restock, jnp.where(over_r, -5.0, -2.0),
                       jnp.where(is_glue, -2.0, -0.5))
         stock = jnp.where(at_r, jnp.where(over, CAPACITY, f["stock"] + REFILL), f["stock"])
         informative = is_truck & self._informative(f)
@@ -331,7 +339,7 @@ class Assembly(Domain):
         # flag marks container 0 whenever any container is empty (quirk Q14).
         failed_at = ((f["act"] == ASSEMBLE) & (f["out"] == FAIL)
                      & (jnp.arange(kc) == f["pose"] - POSE_CONTAINER0))
-        any_empty = jnp.any(f["stock"] == 0)
+        any_empty = functools.reduce(operator.or_, [f["stock"][i] == 0 for i in range(kc)])
         f = dict(f, needed=jnp.where(failed_at, 1, f["needed"]),
                  eflag=jnp.where(any_empty & (jnp.arange(kc) == 0), 1, f["eflag"]))
         return f, z.astype(jnp.int32), r.astype(jnp.float32), done
