@@ -143,8 +143,8 @@ class Maintenance(Domain):
         s = s.at[OK0:OK0 + 2].set(ok)
         return s.at[ACTIVE0:ACTIVE0 + NUM_TOOLS].set(1)
 
-    # The hot path works on unpacked fields and packs once per step: per-field
-    # ``.at[].set`` on the packed vector made a tick ~3x slower under vmap.
+    # Fields by name, for the readable rules and the perception; the step itself runs on
+    # the compact int32 state (see compact_tick) and packs once at its end.
     @staticmethod
     def unpack(s):
         return dict(act=s[ACT], pose=s[POSE], out=s[OUT], ok0=s[OK0], ok1=s[OK0 + 1],
@@ -266,12 +266,11 @@ class Maintenance(Domain):
             c2, _ = compact_tick(c, self._coins(u_ticks[t], params), True)
             c = jnp.where(is_bring & (t < cost), c2, c)
         missing = _bits(c, PENALTY_SHIFT, 5).astype(jnp.float32)
-        present = jnp.left_shift(1, PRESENT_SHIFT + j)
-        was_present = (c & present) != 0
-        needed_j = (c & jnp.left_shift(1, NEEDED_SHIFT + j)) != 0
+        was_present = _bits(c, PRESENT_SHIFT + j, 1) == 1
+        needed_j = _bits(c, NEEDED_SHIFT + j, 1) == 1
         deliver = jnp.where(was_present, -10.0, jnp.where(needed_j, 5.0, -10.0))
         r = r - 2.0 * missing + jnp.where(is_bring, deliver, 0.0)
-        c = jnp.where(is_bring, c | present, c)
+        c = jnp.where(is_bring, c | jnp.left_shift(1, PRESENT_SHIFT + j), c)
 
         # Regular tick: decides termination; no missing-tool penalty.
         c, done = compact_tick(c, self._coins(u_ticks[MAX_TRAVEL], params), False)
@@ -322,12 +321,14 @@ class Maintenance(Domain):
         useful = jnp.arange(3)
         cost = jnp.asarray(FETCH_COST, jnp.int32)[:3]
 
+        c0 = compact(f)
+
         def becomes_needed(j, uj, cost_j):
-            c = compact(f)
+            c = c0
             for t in range(MAX_TRAVEL):    # unrolled, as in _step
                 c2, _ = compact_tick(c, self._coins(uj[t], params), False)
                 c = jnp.where(t < cost_j, c2, c)
-            return (c & jnp.left_shift(1, NEEDED_SHIFT + j)) != 0
+            return _bits(c, NEEDED_SHIFT + j, 1) == 1
 
         needed_after = jax.vmap(becomes_needed)(useful, u, cost)
         absent = f["present"][:3] == 0

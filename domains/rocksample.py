@@ -78,11 +78,9 @@ class RockSample(Domain):
         x, y = state[X], state[Y]
         return [(x == rx) & (y == ry) for rx, ry in self.rocks]
 
-    def _rock_here(self, state):
-        """(on_rock bool, index int32) of the rock under the robot (index 0 if none)."""
-        on = self._on_rock(state)
-        return functools.reduce(operator.or_, on), sum(
-            jnp.where(m, i, 0) for i, m in enumerate(on)).astype(jnp.int32)
+    def _on_any_rock(self, state):
+        """bool: the robot stands on some rock."""
+        return functools.reduce(operator.or_, self._on_rock(state))
 
     def _check(self, u, state, i):
         """Noisy check of rock i from one uniform: OBS_GOOD / OBS_BAD."""
@@ -99,7 +97,7 @@ class RockSample(Domain):
 
     def legal_actions(self, state, params):
         x, y = state[X], state[Y]
-        on_rock, _ = self._rock_here(state)
+        on_rock = self._on_any_rock(state)
         moves = jnp.stack([y < self.n - 1, y > 0, jnp.bool_(True), x > 0, on_rock])
         return jnp.concatenate([moves, jnp.ones((self.k,), bool)])
 

@@ -28,6 +28,7 @@ from airec_jax.runner import use_all_cpu_cores  # noqa: E402
 use_all_cpu_cores()       # before JAX starts its backends
 
 from airec_jax.bench import bench_episodes, bench_search  # noqa: E402
+from airec_jax.cli import positive_int  # noqa: E402
 from airec_jax.io import write_json_atomic  # noqa: E402
 
 
@@ -41,13 +42,11 @@ def main():
                     help="domains for parts 1 and 2 (comma list)")
     ap.add_argument("--batches", default="1,16,100",
                     help="episode batch sizes of part 1 (comma list)")
-    ap.add_argument("--repeats", type=int, default=1,
+    ap.add_argument("--repeats", type=positive_int("repeats"), default=1,
                     help="time each episode batch this many times and keep the fastest "
                          "(a 100-episode Maintenance batch runs in ~3 s, where one timing "
                          "varies by +-15%% on a shared machine)")
     args = ap.parse_args()
-    if args.repeats < 1:
-        ap.error(f"--repeats must be a positive integer, got {args.repeats}")
     try:
         batches = [int(b) for b in args.batches.split(",") if b]
     except ValueError:
