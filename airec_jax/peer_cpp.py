@@ -1,0 +1,353 @@
+"""Peer benchmark helpers: the authors' C++ planner (``rageplan``) against ours.
+
+Used by ``scripts/peer_cpp.py``. The C++ source is *never* part of this repository: the
+user gives a local copy of the published folder ``src/rageplan`` of
+DFKI-NI/intention_recognition_ros; we copy it into a cache folder outside the repository,
+patch the copy there, and build it with ``g++`` (the folder has no ROS dependency of its
+own; only the repository's catkin ``CMakeLists.txt`` does, so we bypass it).
+
+How the C++ planner is driven (facts read off its ``main.cpp`` / ``Parser.h`` /
+``experiment.cpp``):
+
+* ``--problem incorap_mini`` is Maintenance, ``--problem assembly`` is Assembly (the
+  7-container layout, our ``--setting default``); ``--inputFile`` holds ``key value`` lines
+  (Maintenance: ``expertise``; Assembly's expertise is unused).
+* simulations = particles = ``2 ** minDoubles`` (``minDoubles == maxDoubles``), so budgets
+  must be powers of two; transforms = sims / 16 (its ``TransformDoubles = -4``).
+* planner: ``--rolloutKnowledge 1 --fTable 0`` is POMCP, ``3 0`` is the PGS planner
+  (shaping + PGS rollouts), ``3 1`` is RAGE (PGS + IRE), as DOMAINS.md C1.
+* ``--runs`` episodes of at most ``--numSteps 100`` steps; ``--timeout`` seconds caps the
+  whole run (we pass a large value so no episode is cut).
+* the seed is fixed: every problem constructor calls ``RandomSeed(0)``; one stream for all
+  episodes (DOMAINS.md C9). Ours gets ``--seed``; the two streams differ anyway.
+* it prints ``Discounted return = X, average = Y`` and ``Undiscounted return = ...`` per
+  episode and ``Discounted return = M +- SE`` (population variance, DOMAINS.md C7) at the
+  end; we parse the per-episode lines.
+
+Patches (small exact text substitutions on the cached copy; a missing anchor is an error):
+
+* ``glue``: ``ASSEMBLY_PARAMS::ASSEMBLY_INCORAP()`` never fills the per-truck
+  ``needsGlue`` vector that ``createStartState`` indexes, so Assembly reads past an empty
+  vector; set both trucks' flags to true (the layout the model runs, DOMAINS.md §5).
+* ``q27``: ``ASSEMBLY_ROBOT::CreateStartState`` appends fresh truck-type records to a
+  pooled state without clearing the old ones (DOMAINS.md Q27); clear them first, so every
+  episode starts from P0 = 0.5 like ours.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import os
+import re
+import shutil
+import subprocess
+
+# Files of the rageplan folder that identify it and that the build needs.
+REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
+                  "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h")
+PATCH_VERSION = "1"          # bump when PATCHES change, so old cached builds are not reused
+CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
+EXE_NAME = "rageplan"
+CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)
+
+MAINTENANCE_EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
+PLANNER_KNOWLEDGE = {"pomcp": (1, 0), "pgs": (3, 0), "rage": (3, 1)}   # rolloutKnowledge, fTable
+DEFAULT_SIMS = {"maintenance": 1024, "assembly": 8192}
+DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
+
+
+class PeerError(Exception):
+    """Bad input or a failed build/run: the script prints one line and exits 2."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Patch:
+    name: str
+    path: str          # relative to the rageplan folder
+    old: str           # must occur exactly once
+    new: str
+    why: str
+
+
+PATCHES = (
+    Patch("glue", "assembly_worker.h", "void ASSEMBLY_INCORAP(){",
+          "void ASSEMBLY_INCORAP(){\n\t\tneedsGlue = {true, true}; // airec_jax peer patch: "
+          "both trucks need glue",
+          "ASSEMBLY_INCORAP() leaves needsGlue empty, createStartState indexes it per truck"),
+    Patch("q27", "assembly_robot.cpp", "state->NumTypes = NumTypes;",
+          "state->NumTypes = NumTypes;\n    state->po_truck.clear(); // airec_jax peer patch: "
+          "DOMAINS.md Q27",
+          "pooled start states keep the previous episode's truck-type records (Q27)"),
+)
+
+
+# ---------------------------------------------------------------------------- input
+
+def validate_source(source_dir: str) -> str:
+    """The absolute path of the rageplan folder, or PeerError naming what is wrong."""
+    if not source_dir or not os.path.exists(source_dir):
+        raise PeerError(f"SOURCE_DIR {source_dir!r} does not exist (give a local copy of "
+                        "DFKI-NI/intention_recognition_ros/src/rageplan)")
+    if not os.path.isdir(source_dir):
+        raise PeerError(f"SOURCE_DIR {source_dir!r} is not a folder")
+    missing = [f for f in REQUIRED_FILES if not os.path.isfile(os.path.join(source_dir, f))]
+    if missing:
+        hint = ""
+        for sub in ("src/rageplan", "rageplan"):
+            if os.path.isfile(os.path.join(source_dir, sub, "main.cpp")):
+                hint = f"; did you mean {os.path.join(source_dir, sub)}?"
+                break
+        raise PeerError(f"SOURCE_DIR {source_dir!r} is not the rageplan folder (missing "
+                        f"{', '.join(missing)}){hint}")
+    return os.path.abspath(source_dir)
+
+
+def check_sims(sims: int) -> int:
+    """The C++ planner runs 2**i simulations; return i."""
+    if sims < 1 or sims & (sims - 1):
+        raise PeerError(f"--sims must be a power of two (the C++ planner runs 2**i "
+                        f"simulations), got {sims}")
+    return int(math.log2(sims))
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    domain: str
+    planner: str
+    sims: int
+    setting: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}"
+
+
+def parse_cells(text: str, sims: int | None = None, setting: str = "medium") -> list[Cell]:
+    """``maintenance-pomcp,assembly-rage,...`` -> cells (default sims per domain)."""
+    if setting not in MAINTENANCE_EXPERTISE:
+        raise PeerError(f"--setting must be one of {', '.join(MAINTENANCE_EXPERTISE)}, "
+                        f"got {setting!r}")
+    cells = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        domain, _, planner = item.partition("-")
+        if domain not in DEFAULT_SIMS or planner not in PLANNER_KNOWLEDGE:
+            raise PeerError(f"--cells: unknown cell {item!r}; use DOMAIN-PLANNER with DOMAIN "
+                            f"in {', '.join(DEFAULT_SIMS)} and PLANNER in "
+                            f"{', '.join(PLANNER_KNOWLEDGE)}")
+        n = sims if sims is not None else DEFAULT_SIMS[domain]
+        check_sims(n)
+        cells.append(Cell(domain, planner, n,
+                          setting if domain == "maintenance" else "default"))
+    if not cells:
+        raise PeerError("--cells is empty")
+    return cells
+
+
+# ---------------------------------------------------------------------------- build
+
+def source_hash(source_dir: str) -> str:
+    """Content hash of the folder (names and bytes) plus the patch version and flags."""
+    h = hashlib.sha256(f"patches={PATCH_VERSION} flags={' '.join(CXXFLAGS)}\n".encode())
+    for root, dirs, files in os.walk(source_dir):
+        dirs.sort()
+        for f in sorted(files):
+            p = os.path.join(root, f)
+            h.update(os.path.relpath(p, source_dir).encode() + b"\0")
+            with open(p, "rb") as fh:
+                h.update(fh.read())
+            h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
+def default_cache_root() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "airec_jax", "peer_cpp")
+
+
+def source_commit(source_dir: str) -> str | None:
+    """The git commit of SOURCE_DIR when it is inside a checkout, else None."""
+    try:
+        res = subprocess.run(["git", "-C", source_dir, "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip() if res.returncode == 0 and res.stdout.strip() else None
+
+
+def apply_patches(src: str, patches=PATCHES) -> list[str]:
+    """Apply each patch to the copy in ``src``; PeerError if an anchor is not found once."""
+    done = []
+    for p in patches:
+        path = os.path.join(src, p.path)
+        try:
+            with open(path, encoding="utf-8", errors="surrogateescape") as fh:
+                text = fh.read()
+        except OSError as e:
+            raise PeerError(f"patch {p.name}: cannot read {p.path} ({e.strerror})") from None
+        n = text.count(p.old)
+        if n != 1:
+            raise PeerError(f"patch {p.name}: expected text {p.old!r} {'not found' if n == 0 else f'found {n} times'} "
+                            f"in {p.path} (not the published source?)")
+        with open(path, "w", encoding="utf-8", errors="surrogateescape") as fh:
+            fh.write(text.replace(p.old, p.new))
+        done.append(p.name)
+    return done
+
+
+def find_compiler() -> str:
+    cxx = os.environ.get("CXX", "g++")
+    path = shutil.which(cxx)
+    if path is None:
+        raise PeerError(f"C++ compiler {cxx!r} not found: install one (Debian/Ubuntu: "
+                        "apt-get update && apt-get install -y g++) or set CXX")
+    return path
+
+
+def build(source_dir: str, cache_root: str | None = None, rebuild: bool = False,
+          log=print) -> dict:
+    """Copy, patch and build the planner in ``cache_root/<hash>``; reuse a finished build.
+
+    Returns {"exe", "cache_dir", "hash", "patches", "compiler", "flags", "build_seconds",
+    "cached"}."""
+    import time
+    source_dir = validate_source(source_dir)
+    key = source_hash(source_dir)
+    cache_dir = os.path.join(cache_root or default_cache_root(), key)
+    exe = os.path.join(cache_dir, EXE_NAME)
+    ok_marker = os.path.join(cache_dir, "BUILD_OK")
+    cxx = find_compiler()
+    info = {"exe": exe, "cache_dir": cache_dir, "hash": key,
+            "patches": [p.name for p in PATCHES], "compiler": cxx,
+            "compiler_version": _first_line([cxx, "--version"]), "flags": list(CXXFLAGS)}
+    if not rebuild and os.path.isfile(ok_marker) and os.access(exe, os.X_OK):
+        return {**info, "build_seconds": 0.0, "cached": True}
+    src = os.path.join(cache_dir, "src")
+    if os.path.exists(cache_dir):
+        shutil.rmtree(cache_dir)
+    shutil.copytree(source_dir, src, symlinks=False)
+    apply_patches(src)
+    sources = sorted(f for f in os.listdir(src) if f.endswith(".cpp"))
+    cmd = ["nice", cxx, *CXXFLAGS, "-o", exe, *sources]
+    log(f"building the C++ planner in {cache_dir} ({len(sources)} files, about a minute)")
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, cwd=src, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    log_path = os.path.join(cache_dir, "build.log")
+    with open(log_path, "w") as fh:
+        fh.write(" ".join(cmd) + "\n" + res.stdout + res.stderr)
+    if res.returncode != 0 or not os.access(exe, os.X_OK):
+        first = next((ln for ln in res.stderr.splitlines() if "error" in ln), "")
+        raise PeerError(f"build failed (exit {res.returncode}; log {log_path})"
+                        + (f": {first.strip()}" if first else ""))
+    with open(ok_marker, "w") as fh:
+        fh.write(" ".join(cmd) + "\n")
+    return {**info, "build_seconds": seconds, "cached": False}
+
+
+def _first_line(cmd) -> str:
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=10)
+        return (res.stdout or res.stderr).splitlines()[0].strip()
+    except (OSError, subprocess.SubprocessError, IndexError):
+        return ""
+
+
+# ---------------------------------------------------------------------------- run
+
+def problem_file(cell: Cell) -> tuple[str, str]:
+    """(--problem value, input file text) for a cell."""
+    if cell.domain == "maintenance":
+        return "incorap_mini", (f"problem incorap_mini\n"
+                                f"expertise {MAINTENANCE_EXPERTISE[cell.setting]}\n")
+    return "assembly", "problem assembly\n"
+
+
+def cpp_args(cell: Cell, episodes: int, input_file: str, output_file: str) -> list[str]:
+    problem, _ = problem_file(cell)
+    doubles = check_sims(cell.sims)
+    rollout, ftable = PLANNER_KNOWLEDGE[cell.planner]
+    return ["--problem", problem, "--inputFile", input_file,
+            "--minDoubles", str(doubles), "--maxDoubles", str(doubles),
+            "--numSteps", "100", "--runs", str(episodes),
+            "--rolloutKnowledge", str(rollout), "--fTable", str(ftable),
+            "--verbose", "0", "--timeout", str(CPP_TIMEOUT_ARG), "--outputFile", output_file]
+
+
+_EP_DISC = re.compile(r"^Discounted return = (\S+), average = ", re.M)
+_EP_UNDISC = re.compile(r"^Undiscounted return = (\S+), average = ", re.M)
+_SUM_DISC = re.compile(r"^Discounted return = (\S+) \+- (\S+)\s*$", re.M)
+_RUNS = re.compile(r"^Runs = (\d+)\s*$", re.M)
+_TERMINAL = re.compile(r"^(Terminal state reached\.|Terminated)\s*$", re.M)
+
+
+def mean_se(xs) -> tuple[float, float]:
+    """Mean and standard error with the population variance (DOMAINS.md C7)."""
+    n = len(xs)
+    if n == 0:
+        return float("nan"), float("nan")
+    m = sum(xs) / n
+    var = sum((x - m) ** 2 for x in xs) / n
+    return m, math.sqrt(var / n)
+
+
+def parse_cpp_output(text: str, episodes: int | None = None) -> dict:
+    """Per-episode returns and the summary of one C++ run's stdout; PeerError if unusable."""
+    disc = [float(x) for x in _EP_DISC.findall(text)]
+    undisc = [float(x) for x in _EP_UNDISC.findall(text)]
+    runs = _RUNS.findall(text)
+    if not disc or len(disc) != len(undisc) or not runs:
+        raise PeerError("could not parse the C++ planner's output (no per-episode "
+                        "'Discounted return = X, average = Y' lines or no 'Runs =' line)")
+    if int(runs[-1]) != len(disc):
+        raise PeerError(f"C++ output: 'Runs = {runs[-1]}' but {len(disc)} episode returns")
+    if episodes is not None and len(disc) != episodes:
+        raise PeerError(f"the C++ planner ran {len(disc)} of {episodes} episodes "
+                        "(its wall-clock limit?)")
+    m, se = mean_se(disc)
+    summary = _SUM_DISC.findall(text)
+    if summary and not math.isclose(float(summary[-1][0]), m, rel_tol=1e-4, abs_tol=1e-3):
+        raise PeerError(f"C++ output: summary mean {summary[-1][0]} disagrees with the "
+                        f"per-episode mean {m:.4f}")
+    um, use = mean_se(undisc)
+    return {"episode_returns": disc, "episode_undiscounted_returns": undisc,
+            "discounted_return_mean": m, "discounted_return_se": se,
+            "undiscounted_return_mean": um, "undiscounted_return_se": use,
+            "terminated": len(_TERMINAL.findall(text))}
+
+
+def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None) -> dict:
+    """One timed C++ run of a cell (wall = the process's wall time)."""
+    import time
+    os.makedirs(workdir, exist_ok=True)
+    _, text = problem_file(cell)
+    with open(os.path.join(workdir, "problem.prob"), "w") as fh:
+        fh.write(text)
+    cmd = [exe, *cpp_args(cell, episodes, "problem.prob", "summary.txt")]
+    if core is not None:
+        cmd = ["taskset", "-c", str(core), *cmd]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    with open(os.path.join(workdir, "stdout.txt"), "w") as fh:
+        fh.write(res.stdout + res.stderr)
+    if res.returncode != 0:
+        raise PeerError(f"the C++ planner failed on {cell.name} (exit {res.returncode}; "
+                        f"output in {workdir}/stdout.txt)")
+    return {**parse_cpp_output(res.stdout, episodes), "wall_seconds": wall,
+            "command": cmd}
+
+
+def ours_command(cell: Cell, episodes: int, seed: int, json_path: str, core: int | None,
+                 python: str) -> list[str]:
+    cmd = [python, "-m", "airec_jax.cli", "run", "--domain", cell.domain,
+           "--setting", cell.setting, "--planner", cell.planner, "--sims", str(cell.sims),
+           "--episodes", str(episodes), "--seed", str(seed), "--json", json_path]
+    return ["taskset", "-c", str(core), *cmd] if core is not None else cmd
+
+
+def summarise(walls: list[float]) -> float:
+    """The fastest of the repeats (the least disturbed by other load)."""
+    return min(walls)

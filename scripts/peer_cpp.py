@@ -1,0 +1,238 @@
+#!/usr/bin/env python3
+"""Time the authors' C++ planner against ours on the same cells, one core each.
+
+  python scripts/peer_cpp.py SOURCE_DIR [--cells maintenance-pomcp,maintenance-rage,
+        assembly-pomcp,assembly-rage] [--sims N] [--episodes 100] [--repeats 2]
+        [--setting medium] [--cpp-core 0] [--our-core 0] [--json PATH]
+
+SOURCE_DIR is a local copy of the folder src/rageplan of DFKI-NI/intention_recognition_ros
+(nothing of it enters this repository). It is copied to ~/.cache/airec_jax/peer_cpp/<hash>
+(--cache-dir), patched there (Assembly's two per-truck glue flags set to true, and the
+start-state reset of DOMAINS.md Q27) and built with g++ -O3 (no ROS needed). Then, per cell
+and repeat, the C++ runs (taskset --cpp-core), then ours (`airec run`, one JAX CPU device,
+taskset --our-core), alternating; the fastest wall time of the repeats is kept. Ours is
+timed without compilation (reported apart). It prints, per cell, both wall times, the ratio
+ours/C++ and both discounted returns (mean +- SE over episodes).
+
+Default budgets: Maintenance 1024 sims, Assembly 8192 sims (--sims overrides all; a power
+of two). Bad input, a failed build or a failed run: one line, exit 2.
+"""
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from airec_jax import peer_cpp as pc  # noqa: E402
+
+
+def positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def nonneg_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message):
+        error(message)
+
+
+def parse_args(argv=None):
+    ap = _OneLineParser(prog="peer_cpp", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("source_dir", metavar="SOURCE_DIR",
+                    help="local copy of intention_recognition_ros/src/rageplan")
+    ap.add_argument("--cells", default=",".join(pc.DEFAULT_CELLS),
+                    help="comma list of DOMAIN-PLANNER (maintenance|assembly, pomcp|pgs|rage)")
+    ap.add_argument("--sims", type=positive_int, default=None,
+                    help="simulations per step for every cell (default: Maintenance 1024, "
+                         "Assembly 8192)")
+    ap.add_argument("--episodes", type=positive_int, default=100)
+    ap.add_argument("--repeats", type=positive_int, default=2,
+                    help="alternating C++/ours runs per cell; the fastest is kept")
+    ap.add_argument("--setting", default="medium", help="Maintenance: low, medium, high")
+    ap.add_argument("--seed", type=nonneg_int, default=0, help="our seed (the C++ uses 0)")
+    ap.add_argument("--cpp-core", type=nonneg_int, default=0)
+    ap.add_argument("--our-core", type=nonneg_int, default=0)
+    ap.add_argument("--cache-dir", default=None,
+                    help=f"build cache root (default {pc.default_cache_root()})")
+    ap.add_argument("--rebuild", action="store_true", help="ignore a cached build")
+    ap.add_argument("--build-only", action="store_true", help="build, print the path, stop")
+    ap.add_argument("--peer-commit", default=None,
+                    help="commit of SOURCE_DIR to record (default: git rev-parse there)")
+    ap.add_argument("--json", default=None, help="write results with provenance here")
+    return ap.parse_args(argv)
+
+
+def error(msg):
+    print(f"peer_cpp: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _git(*args):
+    try:
+        res = subprocess.run(["git", "-C", ROOT, *args], capture_output=True, text=True,
+                             timeout=10)
+        return res.stdout.strip() if res.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _cpu_model():
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def run_ours(cell, args, workdir):
+    path = os.path.join(workdir, "ours.json")
+    cmd = pc.ours_command(cell, args.episodes, args.seed, path, args.our_core, sys.executable)
+    env = dict(os.environ, AIREC_CPU_DEVICES="1",
+               PYTHONPATH=os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p))
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    if res.returncode != 0 or not os.path.isfile(path):
+        tail = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        error(f"our planner failed on {cell.name} (exit {res.returncode}): {tail}")
+    with open(path) as fh:
+        out = json.load(fh)
+    out["command"] = cmd
+    return out
+
+
+def fmt_ret(m, se):
+    return f"{m:8.2f} +- {se:5.2f}"
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    try:
+        source = pc.validate_source(args.source_dir)
+        cells = pc.parse_cells(args.cells, args.sims, args.setting)
+        if not _which("taskset"):
+            raise pc.PeerError("taskset not found (util-linux): needed to pin each run to "
+                               "one core")
+        ncpu = os.cpu_count() or 1
+        for core in (args.cpp_core, args.our_core):
+            if core >= ncpu:
+                raise pc.PeerError(f"core {core} does not exist (this machine has {ncpu})")
+        info = pc.build(source, args.cache_dir, args.rebuild,
+                        log=lambda m: print(m, file=sys.stderr, flush=True))
+    except pc.PeerError as e:
+        error(str(e))
+    commit = args.peer_commit or pc.source_commit(source)
+    print(f"C++ planner: {info['exe']} ({'cached build' if info['cached'] else 'built in %.0f s' % info['build_seconds']}; "
+          f"patches {', '.join(info['patches'])}; source commit {commit or 'unknown'})", flush=True)
+    if args.build_only:
+        return 0
+
+    results = []
+    work_root = tempfile.mkdtemp(prefix="peer_cpp_")
+    for cell in cells:
+        cpp_runs, our_runs = [], []
+        for r in range(args.repeats):
+            wd = os.path.join(work_root, f"{cell.name}-{r}")
+            try:
+                cpp_runs.append(pc.run_cpp(info["exe"], cell, args.episodes, wd, args.cpp_core))
+            except pc.PeerError as e:
+                error(str(e))
+            our_runs.append(run_ours(cell, args, wd))
+            print(f"  {cell.name} repeat {r + 1}/{args.repeats}: C++ "
+                  f"{cpp_runs[-1]['wall_seconds']:.2f} s, ours {our_runs[-1]['wall_seconds']:.2f} s "
+                  f"(+{our_runs[-1]['compile_seconds']:.1f} s compile)", file=sys.stderr, flush=True)
+        cpp_wall = pc.summarise([c["wall_seconds"] for c in cpp_runs])
+        our_wall = pc.summarise([o["wall_seconds"] for o in our_runs])
+        c0, o0 = cpp_runs[0], our_runs[0]
+        results.append({
+            "cell": cell.name, "domain": cell.domain, "setting": cell.setting,
+            "planner": cell.planner, "sims": cell.sims, "episodes": args.episodes,
+            "cpp_wall_seconds": cpp_wall, "our_wall_seconds": our_wall,
+            "our_compile_seconds": [o["compile_seconds"] for o in our_runs],
+            "ratio_ours_over_cpp": our_wall / cpp_wall,
+            "cpp": {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
+                    **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
+                                          "undiscounted_return_mean", "undiscounted_return_se",
+                                          "terminated", "episode_returns",
+                                          "episode_undiscounted_returns")},
+                    "command": c0["command"]},
+            "ours": {"wall_seconds": [o["wall_seconds"] for o in our_runs],
+                     **{k: o0.get(k) for k in ("discounted_return_mean", "discounted_return_se",
+                                               "undiscounted_return_mean",
+                                               "undiscounted_return_se", "terminal_fraction",
+                                               "episode_returns", "lanes_per_device",
+                                               "devices")},
+                     "command": o0["command"]},
+            "jax_version": o0.get("jax_version"), "device": o0.get("device"),
+        })
+
+    shutil.rmtree(work_root, ignore_errors=True)
+    head = (f"{'cell':34s} {'C++ s':>8s} {'ours s':>8s} {'compile s':>9s} {'ours/C++':>8s}  "
+            f"{'C++ return':>17s}  {'our return':>17s}")
+    print(f"\n{args.episodes} episodes, fastest of {args.repeats} alternating runs; "
+          f"C++ on core {args.cpp_core}, ours on core {args.our_core} (one JAX CPU device)")
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        c, o = r["cpp"], r["ours"]
+        print(f"{r['cell']:34s} {r['cpp_wall_seconds']:8.2f} {r['our_wall_seconds']:8.2f} "
+              f"{max(r['our_compile_seconds']):9.1f} {r['ratio_ours_over_cpp']:8.2f}  "
+              f"{fmt_ret(c['discounted_return_mean'], c['discounted_return_se'])}  "
+              f"{fmt_ret(o['discounted_return_mean'], o['discounted_return_se'])}")
+    print("(returns: discounted, mean +- SE over episodes; compile s: the largest of the "
+          "repeats, excluded from ours s)")
+
+    if args.json:
+        doc = {
+            "command": [sys.executable, *sys.argv] if argv is None else ["peer_cpp", *argv],
+            "git_commit": _git("rev-parse", "HEAD"),
+            "git_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+            "jax_version": results[0]["jax_version"] if results else None,
+            "device": results[0]["device"] if results else None,
+            "host": {"cpu": _cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version()},
+            "episodes": args.episodes, "repeats": args.repeats, "seed_ours": args.seed,
+            "seed_cpp": 0, "cpp_core": args.cpp_core, "our_core": args.our_core,
+            "peer": {"repository": "DFKI-NI/intention_recognition_ros", "folder": "src/rageplan",
+                     "source_dir": source, "source_commit": commit,
+                     "source_hash": info["hash"], "cache_dir": info["cache_dir"],
+                     "patches": [{"name": p.name, "file": p.path, "why": p.why}
+                                 for p in pc.PATCHES],
+                     "compiler": info["compiler_version"], "flags": info["flags"]},
+            "cells": results,
+        }
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as fh:
+            json.dump(doc, fh, indent=1)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _which(name):
+    return shutil.which(name)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
