@@ -27,9 +27,22 @@ import sys
 import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
-from airec_jax import peer_cpp as pc  # noqa: E402
+
+def _load_helpers():
+    """airec_jax/peer_cpp.py by path: the package's __init__ imports JAX, which this
+    process never needs (ours runs in its own pinned process), and which would make a bad
+    argument take seconds to report."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "airec_jax_peer_cpp", os.path.join(ROOT, "airec_jax", "peer_cpp.py"))
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod      # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
+
+
+pc = _load_helpers()
 
 
 def positive_int(text):
@@ -141,7 +154,7 @@ def main(argv=None):
             if core >= ncpu:
                 raise pc.PeerError(f"core {core} does not exist (this machine has {ncpu})")
         info = pc.build(source, args.cache_dir, args.rebuild,
-                        log=lambda m: print(m, file=sys.stderr, flush=True))
+                        log=lambda m: print(m, flush=True))
     except pc.PeerError as e:
         error(str(e))
     commit = args.peer_commit or pc.source_commit(source)
