@@ -95,10 +95,17 @@ def test_assembly_container_inspection_accuracy(stock, want_one):
     assert int(np.sum(z == 1)) == want_one and int(np.sum(z == 0)) == GRID - want_one
 
 
-@pytest.mark.parametrize("parts,want_true", [(2, 600), (3, 1020)])
-def test_assembly_truck_inspection_accuracy_by_progress(parts, want_true):
-    # Truck 0 of type 1: the reading is the type w.p. 0.5 below 50 % (2 of 5 parts), 0.85
-    # from 3 of 5 parts on (Q13).
-    s = A.initial_state(jnp.asarray([1, 0])).at[asm.ASM0].set(parts)
-    z = np.asarray(_assembly_readings(s, asm.INSPECT_TRUCK))
+@pytest.mark.parametrize("layout,parts,want_true", [
+    (asm.MODEL_LAYOUT, 2, 600), (asm.MODEL_LAYOUT, 3, 1020),
+    (asm.PAPER_LAYOUT, 1, 600), (asm.PAPER_LAYOUT, 2, 1020)])
+def test_assembly_truck_inspection_accuracy_by_progress(layout, parts, want_true):
+    # Truck 0 of type 1: the reading is the type w.p. 0.5 below 50 % progress, 0.85 from
+    # 50 % on (B3, Q13): model layout 2 of 5 parts (40 %) vs 3 (60 %), paper layout 1 of 4
+    # (25 %) vs exactly 2 of 4 (50 %, informative: the test is >=).
+    dom = A if layout is asm.MODEL_LAYOUT else asm.Assembly(layout)
+    s = dom.initial_state(jnp.asarray([1, 0])).at[asm.ASM0].set(parts)
+    p = dom.make_params()
+    z = jax.jit(jax.vmap(lambda ui: dom._step(ui, dom.unpack(s), jnp.int32(asm.INSPECT_TRUCK),
+                                              p)[1]))(jnp.asarray(grid()))
+    z = np.asarray(z)
     assert int(np.sum(z == 1)) == want_true and int(np.sum(z == 0)) == GRID - want_true
