@@ -1,4 +1,5 @@
-"""Throughput benchmarks: ``airec bench`` and the functions behind scripts/benchmark.py.
+"""Throughput benchmarks: the functions behind ``airec bench`` (:mod:`airec_jax.bench_cli`)
+and scripts/benchmark.py.
 
 Two measurements, compile time always excluded from the rates:
   * episodes: a batch of E full episodes (search + real steps + belief updates);
@@ -9,7 +10,6 @@ Two measurements, compile time always excluded from the rates:
 """
 from __future__ import annotations
 
-import json
 import resource
 import time
 
@@ -18,7 +18,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from airec_jax import belief as belief_lib, lane_search, relevance
-from airec_jax.config import ConfigError
 from airec_jax.episode import batch_keys, compile_batch, run_batch_lockstep
 from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
                               git_commit)
@@ -114,44 +113,3 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
         "jax_version": jax.__version__, "git_commit": git_commit(),
     }
 
-
-def add_command(sub, positive_int, add_planner_args, planner_options):
-    p = sub.add_parser("bench", help="measure simulations per second")
-    p.add_argument("--domain", required=True)
-    p.add_argument("--setting", default=None)
-    add_planner_args(p)
-    p.add_argument("--sims", type=positive_int("sims"), default=1024)
-    p.add_argument("--episodes", type=positive_int("episodes"), default=100)
-    from airec_jax.cli import nonneg_int
-    p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--mode", default="episodes", help="episodes (full batch) or search")
-    p.add_argument("--repeats", type=positive_int("repeats"), default=1)
-    p.add_argument("--json", default=None)
-    p.add_argument("--lockstep", action="store_true",
-                   help="time the lock-step baseline runner instead of the streaming one")
-    from airec_jax.cli import add_lanes_arg
-    add_lanes_arg(p)
-
-    def run(args):
-        from airec_jax.cli import _fail
-        opts = planner_options(args)
-        try:
-            if args.particles is not None:
-                raise ConfigError("--particles is not supported by bench")
-            if args.mode == "episodes":
-                res = bench_episodes(args.domain, args.setting, args.planner, args.sims,
-                                     args.episodes, args.seed, args.repeats, args.lanes,
-                                     args.lockstep, **opts)
-            elif args.mode == "search":
-                res = bench_search(args.domain, args.setting, args.planner, args.sims,
-                                   args.episodes, args.seed, **opts)
-            else:
-                raise ConfigError(f"mode must be one of episodes, search; got {args.mode!r}")
-        except ConfigError as e:
-            _fail(str(e))
-        print(json.dumps(res, indent=1))
-        if args.json:
-            from airec_jax.io import write_json_atomic
-            write_json_atomic(args.json, res)
-
-    p.set_defaults(func=run)

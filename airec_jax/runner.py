@@ -16,8 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from airec_jax import registry
-from airec_jax.config import ConfigError, KNOB_NAMES, PlannerConfig, make_knobs
+from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.episode import batch_keys, compile_batch
+from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError
+from airec_jax.stats import mean_se
 
 _CACHE_READY = False
 
@@ -69,12 +71,6 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
 
 
-def mean_se(x):
-    """Mean and standard error with the population variance (DOMAINS.md C7)."""
-    x = np.asarray(x, np.float64)
-    return float(x.mean()), float(np.sqrt(x.var() / len(x)))
-
-
 def batched_params(dom, overrides, episodes):
     """The domain's parameters with ``overrides``, broadcast to a leading [episodes] axis."""
     params = dom.make_params(**overrides)
@@ -88,6 +84,10 @@ def build(domain: str, setting: str | None, planner: str, sims: int, particles=N
         spec = registry.get(domain, setting)
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    for k in options:
+        if k not in OPTION_NAMES:
+            raise ConfigError(f"unknown planner option {k!r}; allowed: "
+                              f"{', '.join(OPTION_NAMES)}")
     knob_args = {k: options.pop(k) for k in list(options) if k in KNOB_NAMES}
     cfg = PlannerConfig(planner=planner, num_simulations=sims, num_particles=particles,
                         **options)
@@ -97,21 +97,18 @@ def build(domain: str, setting: str | None, planner: str, sims: int, particles=N
     return spec, cfg, make_knobs(spec.domain, **knob_args)
 
 
-def run_cell(domain: str, setting: str | None = None, planner: str = "pomcp",
-             sims: int = 1024, episodes: int = 100, seed: int = 0, particles=None,
+def run_cell(domain: str, setting: str | None = None,
+             planner: str = OPTIONS["planner"].default, sims: int = OPTIONS["sims"].default,
+             episodes: int = OPTIONS["episodes"].default, seed: int = OPTIONS["seed"].default,
+             particles=None,
              first_episode: int = 0, return_traces: bool = False, lanes=None,
              **options) -> dict:
     """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict.
 
     ``lanes``: search lanes per device (default: chosen from the episode count); the
     results do not depend on it."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes <= 0:
-        raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
-    if lanes is not None and (isinstance(lanes, bool) or not isinstance(lanes, int)
-                              or lanes <= 0):
-        raise ConfigError(f"lanes must be a positive integer, got {lanes!r}")
+    for name, value in (("episodes", episodes), ("seed", seed), ("lanes", lanes)):
+        OPTIONS[name].check(value)
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
     enable_compilation_cache()
     dom = spec.domain

@@ -14,17 +14,13 @@ import argparse
 import os
 import sys
 
+from airec_jax.args import fail, int_arg, positive_int
+from airec_jax.options import OPTIONS, ConfigError
 
 EXECUTORS = ("local", "ray")
 
 
-def _fail(msg, code=2):
-    sys.stderr.write(f"airec: error: {msg}\n")
-    raise SystemExit(code)
-
-
-def add_commands(sub, positive_int):
-    from airec_jax.cli import int_arg
+def add_commands(sub):
     from airec_jax.presets import PRESETS
 
     p = sub.add_parser("sweep", help="run a grid of cells (resumable)",
@@ -39,7 +35,7 @@ def add_commands(sub, positive_int):
                    help="drop budgets above N (for quick: both problems go up to N)")
     p.add_argument("--episodes", type=positive_int("episodes"), default=None,
                    help="episodes per cell (overrides the config)")
-    p.add_argument("--seed", type=int_arg('seed', 0), default=None,
+    p.add_argument("--seed", type=int_arg("seed", OPTIONS["seed"].minimum), default=None,
                    help="seed shared by all cells (overrides the config; default 0)")
     p.add_argument("--pgs", default=None, action=argparse.BooleanOptionalAction,
                    help="presets: add (or drop) PGS as an extra planner")
@@ -69,7 +65,6 @@ def add_commands(sub, positive_int):
 def make_executor(args, create=True):
     """The executor named by --executor (None: run_sweep's local default); ConfigError on
     a bad name, a stray --ray-address or (when ``create``) a missing Ray."""
-    from airec_jax.config import ConfigError
     name = getattr(args, "executor", "local")
     address = getattr(args, "ray_address", None)
     if name not in EXECUTORS:
@@ -86,7 +81,6 @@ def make_executor(args, create=True):
 def resolve(args):
     """(cells, config, out, source) from the parsed arguments; ConfigError on bad input."""
     from airec_jax import presets, sweep
-    from airec_jax.config import ConfigError
     if (args.config is None) == (args.preset is None):
         raise ConfigError("give either a CONFIG.toml or --preset "
                           f"{'|'.join(presets.PRESETS)}, not both or neither")
@@ -111,14 +105,13 @@ def resolve(args):
 
 
 def cmd_sweep(args):
-    from airec_jax.config import ConfigError
     from airec_jax.runner import enable_compilation_cache
     enable_compilation_cache()          # before anything touches jax
     try:
         cells, config, out, source = resolve(args)
         executor = make_executor(args, create=not args.dry_run)
     except ConfigError as e:
-        _fail(str(e))
+        fail(str(e))
     from airec_jax import sweep
     if args.dry_run:
         for c in cells:
@@ -130,9 +123,9 @@ def cmd_sweep(args):
         sweep.run_sweep(cells, out, executor=executor, config=config,
                         progress=not args.no_progress)
     except ConfigError as e:
-        _fail(str(e))
+        fail(str(e))
     except sweep.SweepFailed as e:
-        _fail(str(e), code=1)
+        fail(str(e), code=1)
     except KeyboardInterrupt:
         sys.stderr.write("airec: interrupted; finished cells are kept, rerun the same "
                          "command to resume\n")
@@ -143,10 +136,10 @@ def cmd_sweep(args):
 def cmd_plot(args):
     from airec_jax import plots
     if not os.path.isdir(args.results):
-        _fail(f"results folder {args.results!r} not found")
+        fail(f"results folder {args.results!r} not found")
     paper = None if args.no_paper else (args.paper or plots.find_paper_results())
     if args.paper and not os.path.isfile(args.paper):
-        _fail(f"--paper {args.paper!r} not found")
+        fail(f"--paper {args.paper!r} not found")
     if paper is None and not args.no_paper:
         print("paper_results.json not found (looked in ../shared/paper/ from the repo root "
               "and the current folder); plotting without the paper's values")

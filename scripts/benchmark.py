@@ -28,7 +28,7 @@ from airec_jax.runner import use_all_cpu_cores  # noqa: E402
 use_all_cpu_cores()       # before JAX starts its backends
 
 from airec_jax.bench import bench_episodes, bench_search  # noqa: E402
-from airec_jax.cli import positive_int  # noqa: E402
+from airec_jax.args import positive_int  # noqa: E402
 from airec_jax.io import write_json_atomic  # noqa: E402
 
 

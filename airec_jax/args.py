@@ -1,0 +1,103 @@
+"""Command-line building blocks shared by the subcommands (run, bench, sweep, plot).
+
+The parser class whose errors are one line with exit 2, :func:`fail` for the same kind
+of error found after parsing, integer argument types, and the arguments generated from
+the option table of :mod:`airec_jax.options` (with their help, every default shown).
+Below :mod:`airec_jax.cli`, :mod:`airec_jax.bench` and :mod:`airec_jax.sweep_cli`, which
+all import it; it imports none of them (and no jax: ``airec --help`` stays fast).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from airec_jax.options import OPTIONS, int_problem, role
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def fail(msg, code=2):
+    """One ``airec: error:`` line on stderr, then exit (2: bad input)."""
+    sys.stderr.write(f"airec: error: {msg}\n")
+    raise SystemExit(code)
+
+
+def int_arg(name, minimum, maximum=None):
+    """argparse type: an integer in [minimum, maximum], with a one-line message naming
+    ``name``."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            v = text
+        problem = int_problem(name, v, minimum, maximum)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
+        return v
+    return parse
+
+
+def positive_int(name):
+    return int_arg(name, 1)
+
+
+def option_help(opt) -> str:
+    text = f"ablation: switch off {opt.help}" if opt.kind == "flag" else opt.help
+    if opt.kind == "choice":
+        text += f"; one of {', '.join(opt.choices)}"
+    shown = opt.shown_default()
+    return f"{text} (default: {shown})" if shown else text
+
+
+def add_option_arg(p, name, **overrides):
+    """The argument of option ``name`` (its flag, type and help from the table); for an
+    option with a None default, argparse's default is None (= unset)."""
+    opt = OPTIONS[name]
+    kw = dict(default=opt.default, help=option_help(opt))
+    if opt.kind == "int":
+        kw["type"] = int_arg(opt.flag[2:], opt.minimum, opt.maximum)
+    elif opt.kind == "float":
+        kw["type"] = float
+    if opt.kind == "flag":
+        p.add_argument("--no-" + opt.flag[2:], dest=opt.name, action="store_const",
+                       const=False, **dict(kw, **overrides))
+    else:
+        p.add_argument(opt.flag, **dict(kw, **overrides))
+
+
+def add_domain_args(p):
+    from airec_jax import registry
+    p.add_argument("--domain", required=True, help=", ".join(registry.domain_names()))
+    p.add_argument("--setting", default=None,
+                   help="e.g. low/medium/high for maintenance (default: the domain's)")
+
+
+def add_planner_args(p):
+    """Every grid, static and traced option, with the table's defaults; the traced ones
+    and the static choices default to None here (= not passed, the table's default), so
+    ``planner_options`` passes only what the user gave."""
+    for opt in role("grid") + role("static") + role("traced"):
+        if opt.role == "grid":
+            add_option_arg(p, opt.name)
+        else:
+            add_option_arg(p, opt.name, default=None)
+
+
+def add_run_args(p):
+    """--episodes, --seed, --lanes (the ``run`` options)."""
+    for opt in role("run"):
+        add_option_arg(p, opt.name)
+
+
+def planner_options(args) -> dict:
+    """The static and traced options the user gave (grid and run options excluded)."""
+    opts = {}
+    for opt in role("static") + role("traced"):
+        v = getattr(args, opt.name)
+        if v is not None:
+            opts[opt.name] = v
+    return opts
