@@ -1,0 +1,211 @@
+"""Sweep configs: parsing and validation, from a TOML file or a preset to the cells.
+
+A sweep config (TOML file or preset, see ``presets.py``) is validated completely before
+anything runs: :func:`parse_config` checks every key against the schema and every value
+against the option table of :mod:`airec_jax.options`, :func:`cap_config` applies the
+command line's overrides, :func:`config_cells` expands the grid and
+:func:`validate_cells` resolves each cell's planner as ``run_cell`` will.
+:func:`prepare` does all four.
+"""
+from __future__ import annotations
+
+import json
+import os
+from typing import Iterable, Optional
+
+from airec_jax.options import OPTION_NAMES, OPTIONS, PLANNERS, ConfigError
+from airec_jax.sweep_cells import Cell, order_cells
+
+TOP_KEYS = ("out", "seed", "episodes", "problem")
+PROBLEM_KEYS = ("domain", "settings", "planners", "sims", "options", "particles")
+
+
+def load_config(path: str) -> dict:
+    """Read and validate a TOML sweep config; returns the normalised config dict."""
+    import tomllib
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path!r} not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: invalid TOML: {e}") from None
+    return parse_config(raw, source=path)
+
+
+def _list_of(value, where, kind, check, err):
+    """A non-empty list (a bare value counts as a list of one) of values passing check."""
+    items = value if isinstance(value, list) else [value]
+    if not items:
+        err(f"empty grid: {where} must be a non-empty list of {kind}")
+    for v in items:
+        check(v)
+    out = []
+    for v in items:  # de-duplicate, keep order
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def parse_config(raw: dict, source: str = "config") -> dict:
+    """Strictly validate a raw config dict (TOML or preset); normalised copy or ConfigError.
+
+    Every message is one line naming the offending key and the allowed values.
+    """
+    from airec_jax import registry
+
+    def err(msg):
+        raise ConfigError(f"{source}: {msg}")
+
+    def check(name, value, where):
+        """``value`` if valid for option ``name``, else a one-line error naming where."""
+        problem = OPTIONS[name].problem(value, where)
+        if problem:
+            err(problem)
+        return value
+
+    if not isinstance(raw, dict):
+        err("the config must be a table")
+    for k in raw:
+        if k not in TOP_KEYS:
+            err(f"unknown key {k!r}; allowed: {', '.join(TOP_KEYS)}")
+    out = raw.get("out")
+    if out is not None and (not isinstance(out, str) or not out):
+        err(f"out must be a non-empty string (a folder), got {out!r}")
+    seed = check("seed", raw.get("seed", OPTIONS["seed"].default), "seed")
+    episodes = check("episodes", raw.get("episodes", OPTIONS["episodes"].default),
+                     "episodes")
+    problems = raw.get("problem")
+    if problems is None:
+        err("empty grid: no [[problem]] tables; add at least one with domain, planners, sims")
+    if isinstance(problems, dict):
+        problems = [problems]
+    if not isinstance(problems, list) or not problems:
+        err("empty grid: 'problem' must be a non-empty array of tables ([[problem]])")
+
+    domains = registry.domain_names()
+    norm = []
+    for i, p in enumerate(problems):
+        where = f"problem[{i}]"
+        if not isinstance(p, dict):
+            err(f"{where} must be a table with keys {', '.join(PROBLEM_KEYS)}")
+        for k in p:
+            if k not in PROBLEM_KEYS:
+                err(f"{where}: unknown key {k!r}; allowed: {', '.join(PROBLEM_KEYS)}")
+        for k in ("domain", "planners", "sims"):
+            if k not in p:
+                err(f"{where}: missing key {k!r}")
+        dom = p["domain"]
+        if dom not in domains:
+            err(f"{where}.domain: unknown domain {dom!r}; allowed: {', '.join(domains)}")
+        allowed_settings = registry.setting_names(dom)
+
+        def check_setting(s, where=where, dom=dom, allowed=allowed_settings):
+            if s not in allowed:
+                err(f"{where}.settings: unknown setting {s!r} for domain {dom!r}; "
+                    f"allowed: {', '.join(allowed)}")
+
+        settings = _list_of(p.get("settings", [registry.DEFAULT_SETTING[dom]]),
+                            f"{where}.settings",
+                            f"settings ({', '.join(allowed_settings)})", check_setting, err)
+        planners = _list_of(p["planners"], f"{where}.planners",
+                            f"planners ({', '.join(PLANNERS)})",
+                            lambda v: check("planner", v, f"{where}.planners: every planner"),
+                            err)
+        sims = _list_of(p["sims"], f"{where}.sims", "positive integer budgets",
+                        lambda v: check("sims", v, f"{where}.sims: every budget"), err)
+        particles = check("particles", p.get("particles"), f"{where}.particles")
+        options = p.get("options", {})
+        if not isinstance(options, dict):
+            err(f"{where}.options must be a table, e.g. options = {{ alpha = 10.0 }}")
+        opts = {}
+        for k, v in options.items():
+            if k not in OPTION_NAMES:
+                err(f"{where}.options: unknown option {k!r}; allowed: {', '.join(OPTION_NAMES)}")
+            check(k, v, f"{where}.options.{k}")
+            # traced knobs are floats in the cell's identity (10 and 10.0 are one cell)
+            opts[k] = float(v) if OPTIONS[k].role == "traced" else v
+        entry = {"domain": dom, "settings": settings, "planners": planners,
+                 "sims": sorted(sims), "options": dict(sorted(opts.items()))}
+        if particles is not None:
+            entry["particles"] = particles
+        norm.append(entry)
+    cfg = {"seed": seed, "episodes": episodes, "problem": norm}
+    if out is not None:
+        cfg["out"] = out
+    return cfg
+
+
+def cap_config(config: dict, max_sims: Optional[int] = None,
+               episodes: Optional[int] = None, seed: Optional[int] = None,
+               source: str = "config") -> dict:
+    """Command-line overrides: drop budgets above ``max_sims``, replace episodes/seed."""
+    cfg = json.loads(json.dumps(config))
+    if episodes is not None:
+        cfg["episodes"] = episodes
+    if seed is not None:
+        cfg["seed"] = seed
+    if max_sims is not None:
+        kept = []
+        for p in cfg["problem"]:
+            p["sims"] = [s for s in p["sims"] if s <= max_sims]
+            if p["sims"]:
+                kept.append(p)
+        if not kept:
+            raise ConfigError(f"{source}: empty grid: no budget is <= --max-sims {max_sims}")
+        cfg["problem"] = kept
+    return cfg
+
+
+def config_cells(config: dict, source: str = "config") -> list:
+    """The cells of a normalised config, cheapest first; ConfigError on clashing cells."""
+    cells = {}
+    for i, p in enumerate(config["problem"]):
+        for setting in p["settings"]:
+            for planner in p["planners"]:
+                for sims in p["sims"]:
+                    c = Cell(p["domain"], setting, planner, sims, config["episodes"],
+                             config["seed"], p.get("particles"),
+                             tuple(sorted(p.get("options", {}).items())))
+                    old = cells.get(c.name)
+                    if old is not None and old != c:
+                        raise ConfigError(
+                            f"{source}: problem[{i}]: cell {c.name} appears twice with "
+                            f"different options/particles; split it into another sweep "
+                            f"(out = ...)")
+                    cells[c.name] = c
+    if not cells:
+        raise ConfigError(f"{source}: empty grid")
+    return order_cells(cells.values())
+
+
+def validate_cells(cells: Iterable[Cell], source: str = "config") -> None:
+    """Resolve every cell's planner config and knobs without running anything."""
+    from airec_jax.runner import build
+    seen = set()
+    for c in cells:
+        key = (c.domain, c.setting, c.planner, c.sims, c.particles, c.options)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            build(c.domain, c.setting, c.planner, c.sims, c.particles, **dict(c.options))
+        except ConfigError as e:
+            raise ConfigError(f"{source}: cell {c.name}: {e}") from None
+        except TypeError as e:  # defensive: a wrongly typed option
+            raise ConfigError(f"{source}: cell {c.name}: bad option: {e}") from None
+
+
+def prepare(config, max_sims: Optional[int] = None, episodes: Optional[int] = None,
+            seed: Optional[int] = None, source: Optional[str] = None):
+    """(cells, normalised config) from a TOML path or a raw config dict, fully validated."""
+    if isinstance(config, (str, os.PathLike)):
+        source = source or str(config)
+        cfg = load_config(str(config))
+    else:
+        source = source or "config"
+        cfg = parse_config(config, source)
+    cfg = cap_config(cfg, max_sims, episodes, seed, source)
+    cells = config_cells(cfg, source)
+    validate_cells(cells, source)
+    return cells, cfg
