@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from airec_jax.stats import mean_se
+
 DISCOUNT = 0.95
 MAX_STEPS = 100
 MAX_DEPTH = 89                     # floor(log 0.01 / log 0.95), our depth cap
@@ -35,8 +37,6 @@ TIGER_EXPLORATION = 110.0          # our UCB constant = reward range
 ROCKSAMPLE_EXPLORATION = 20.0
 TIGER_NOISE = 0.15                 # our listen accuracy 0.85
 ROCKSAMPLE_N, ROCKSAMPLE_K = 7, 8
-ROCKSAMPLE_START = (0, 3)
-ROCKSAMPLE_ROCKS = ((2, 0), (0, 1), (3, 1), (6, 3), (2, 4), (3, 4), (5, 5), (1, 6))
 
 MISMATCH_NOTES = {
     "common": [
@@ -98,10 +98,11 @@ def pomdp_py_version() -> str:
         return "unknown"
 
 
-def mean_se(x):
-    """Mean and standard error with the population variance (as runner.mean_se)."""
-    x = np.asarray(x, np.float64)
-    return float(x.mean()), float(np.sqrt(x.var() / len(x)))
+def rocksample_layout():
+    """(start, rocks) of our RockSample(7, 8), from domains/rocksample.py (imported here:
+    it brings jax, which this module otherwise does without)."""
+    from domains.rocksample import LAYOUTS
+    return LAYOUTS[(ROCKSAMPLE_N, ROCKSAMPLE_K)]
 
 
 # ---- problem builders ---------------------------------------------------------------------
@@ -172,7 +173,8 @@ def make_rocksample(num_particles: int, rocktypes):
     from pomdp_py.problems.rocksample import rocksample_problem as rp
 
     n, k = ROCKSAMPLE_N, ROCKSAMPLE_K
-    rock_locs = {pos: i for i, pos in enumerate(ROCKSAMPLE_ROCKS)}
+    start, rocks = rocksample_layout()
+    rock_locs = {pos: i for i, pos in enumerate(rocks)}
 
     class LegalRSPolicyModel(rp.RSPolicyModel):
         """The shipped policy model minus 'sample' off a rock (our legal-action mask).
@@ -205,7 +207,7 @@ def make_rocksample(num_particles: int, rocktypes):
     def in_exit_area(pos):
         return pos[0] == n
 
-    particles = [rp.State(ROCKSAMPLE_START, tuple(rp.RockType.random() for _ in range(k)), False)
+    particles = [rp.State(start, tuple(rp.RockType.random() for _ in range(k)), False)
                  for _ in range(num_particles)]
     agent = pomdp_py.Agent(
         pomdp_py.Particles(particles), LegalRSPolicyModel(n, k),
@@ -213,7 +215,7 @@ def make_rocksample(num_particles: int, rocktypes):
         rp.RSObservationModel(rock_locs, half_efficiency_dist=20),
         rp.RSRewardModel(rock_locs, in_exit_area))
     env = pomdp_py.Environment(
-        rp.State(ROCKSAMPLE_START, tuple(rocktypes), False),
+        rp.State(start, tuple(rocktypes), False),
         rp.RSTransitionModel(n, rock_locs, in_exit_area),
         rp.RSRewardModel(rock_locs, in_exit_area))
     return agent, env, (lambda action, state: bool(state.terminal))
@@ -349,7 +351,7 @@ def run_peer_rocksample(sims: int, episodes: int, seed: int = 0, progress=None,
                      f"sims/s")
     out = _summarise("rocksample", "7x8", sims, episodes, seed, rows,
                      {"exploration": ROCKSAMPLE_EXPLORATION, "half_efficiency_dist": 20,
-                      "layout": {"start": ROCKSAMPLE_START, "rocks": ROCKSAMPLE_ROCKS},
+                      "layout": dict(zip(("start", "rocks"), rocksample_layout())),
                       "tree_reuse": tree_reuse})
     out["wall_seconds"] = time.perf_counter() - t0
     return out
