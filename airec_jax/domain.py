@@ -1,31 +1,53 @@
 """The domain protocol: static sizes as attributes, behaviour as pure functions.
 
-A domain is a plain Python object (hashable, so it can be a static argument of ``jit``)
-whose methods are pure JAX functions over a fixed-size ``int32[state_size]`` state and a
-parameter pytree (a ``dict`` of float32 scalars, so one batch can mix settings).
+A domain is a frozen dataclass, a subclass of :class:`Domain`, whose fields are its
+configuration (e.g. RockSample's ``n``, ``k``; Assembly's ``layout``), so equality and
+hashing (it is a static argument of ``jit``) follow the configuration with no extra
+code. Sizes and tables derived from the fields are set in ``__post_init__`` with
+:meth:`Domain._derive`; they are not fields. Its methods are pure JAX functions over a
+fixed-size ``int32[state_size]`` state and a parameter pytree (a ``dict`` of float32
+scalars, so one batch can mix settings).
 
 Required (POMCP):
+  num_actions, num_obs, state_size: int      static sizes (A, O, S)
   init_state(key, params) -> int32[S]
   step(key, state, action, params) -> (int32[S] state', int32 obs, float32 reward, bool done)
-  legal_actions(state, params) -> bool[A]
   local_move(key, prev_state, action, obs, params) -> (int32[S] state, bool accepted)
       particle reinvigoration: advance a particle of the *previous* belief with the real
       action, perturb it, validate against the real observation.
-  worker_activity(state) -> int32   (the true worker activity for traces; -1 if none)
 
-Optional (PGS / RAGE; ``supports_relevance = True``):
+Optional, with the default the base class supplies:
+  name: str = "domain"             its name in messages
+  discount: float = 0.95           gamma, in (0, 1]; also sets the depth cap (horizon)
+  reward_range: float = 1.0        > 0; the default UCB exploration constant
+  max_steps: int = 100             real steps per episode
+  action_names: tuple = ()         one name per action (or none), for traces
+  rollout_burst: int = 1           default rollout steps per lane iteration (a schedule,
+                                   not a model choice; worth > 1 where rollouts are long)
+  default_params() -> dict         the parameters and their default values ({})
+  legal_actions(state, params) -> bool[A]   (all legal)
+  worker_activity(state) -> int32  the true worker activity for traces (-1: none)
+
+Optional (PGS / RAGE; ``supports_relevance = True``, default False):
   pgs(state, params) -> float32                          the PGS point function p(s)
   pgs_delta(state, action, next_state, params) -> f32    incremental p_hat(s,a,s') - p(s)
   pgs_candidates(state, params) -> bool[A]               PGS-legal rollout candidates
+  pgs_lookahead(key, state, params) -> float32[A]        the PGS rollout's scores
+      v_a = p(s) + delta(s, a, s'_a); default: one stepped copy per action. A domain
+      may override it with a cheaper equivalent (same distribution of every score,
+      independent across actions), as Maintenance does.
   entry_action: tuple[int]   IRE feature-table entries, in table order (their action)
   entry_feature: tuple[int]  the feature of each entry
-  num_features: int
+  num_features: int          (0)
   apply_features(state, feature_on bool[F]) -> state     write IRE flags into a particle
+      (default: the state unchanged)
+
+:func:`check_domain` checks every one of these.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -34,25 +56,34 @@ import numpy as np
 Params = Mapping[str, Any]
 
 
+@dataclasses.dataclass(frozen=True, repr=False)
 class Domain:
-    """Base class; subclasses set the static attributes and implement the methods."""
+    """Base class; subclasses (``@dataclasses.dataclass(frozen=True, repr=False)``) set
+    the static attributes and implement the methods. Its attributes are class variables
+    or derived in ``__post_init__``: only a subclass's own fields are configuration."""
 
-    name: str = "domain"
-    num_actions: int
-    num_obs: int
-    state_size: int
-    discount: float = 0.95
-    reward_range: float = 1.0
-    max_steps: int = 100
-    action_names: tuple = ()
-    supports_relevance: bool = False
+    name: ClassVar[str] = "domain"
+    num_actions: ClassVar[int]
+    num_obs: ClassVar[int]
+    state_size: ClassVar[int]
+    discount: ClassVar[float] = 0.95
+    reward_range: ClassVar[float] = 1.0
+    max_steps: ClassVar[int] = 100
+    action_names: ClassVar[tuple] = ()
+    supports_relevance: ClassVar[bool] = False
     # Rollout steps per iteration of the lane loop (PlannerConfig.rollout_burst): a
     # schedule, not a model choice; worth > 1 where rollouts are long and cheap.
-    rollout_burst: int = 1
+    rollout_burst: ClassVar[int] = 1
     # IRE tables (empty = no features).
-    num_features: int = 0
-    entry_action: tuple = ()
-    entry_feature: tuple = ()
+    num_features: ClassVar[int] = 0
+    entry_action: ClassVar[tuple] = ()
+    entry_feature: ClassVar[tuple] = ()
+
+    def _derive(self, **attributes):
+        """Set attributes derived from the fields (sizes, tables), in ``__post_init__``:
+        they are not fields, so they take no part in equality and hashing."""
+        for k, v in attributes.items():
+            object.__setattr__(self, k, v)
 
     # ---- parameters -------------------------------------------------------------------
     def default_params(self) -> dict:
@@ -86,15 +117,14 @@ class Domain:
     def apply_features(self, state, feature_on):
         return state
 
-    # Hashable by identity of configuration, so jit caches per domain instance.
-    def _key(self):
-        return (type(self).__name__, self.name)
-
-    def __hash__(self):
-        return hash(self._key())
-
-    def __eq__(self, other):
-        return type(self) is type(other) and self._key() == other._key()
+    def pgs_lookahead(self, key, state, params):
+        """PGS look-ahead scores v_a = p(s) + delta(s, a, s'_a), float32[A]: every action
+        stepped once on a copy of ``state`` (vmap over actions), unshaped."""
+        actions = jnp.arange(self.num_actions, dtype=jnp.int32)
+        keys = jax.random.split(key, self.num_actions)
+        nxt = jax.vmap(lambda k, a: self.step(k, state, a, params)[0])(keys, actions)
+        delta = jax.vmap(lambda a, s2: self.pgs_delta(state, a, s2, params))(actions, nxt)
+        return self.pgs(state, params) + delta
 
     def __repr__(self):
         return f"<{type(self).__name__} {self.name}>"
@@ -114,7 +144,7 @@ class DomainCheckError(AssertionError):
     """Raised by :func:`check_domain` with one clear message per failure."""
 
 
-def _fail(domain, msg):
+def _reject(domain, msg):
     raise DomainCheckError(f"check_domain({domain.name}): {msg}")
 
 
@@ -122,21 +152,37 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
                  seed: int = 0) -> None:
     """Validate a domain's static attributes and pure functions.
 
-    Checks: static sizes, shapes and dtypes of every function, jit-ability, observation
-    range, non-empty legal mask, determinism under a fixed key, and (when
-    ``supports_relevance``) the relevance functions. Raises DomainCheckError naming the
-    first problem found.
+    Checks: hashability (a frozen dataclass), static sizes and the optional attributes
+    (action_names, rollout_burst, default_params), shapes and dtypes of every function,
+    jit-ability, observation range, non-empty legal mask, determinism under a fixed key,
+    and (when ``supports_relevance``) the relevance functions and tables, pgs_lookahead
+    included. Raises DomainCheckError naming the first problem found.
     """
+    try:
+        hash(domain)
+    except TypeError as e:
+        _reject(domain, f"a domain must be hashable (a frozen dataclass): {e}")
     for attr in ("num_actions", "num_obs", "state_size"):
         v = getattr(domain, attr, None)
         if not isinstance(v, (int, np.integer)) or v <= 0:
-            _fail(domain, f"static attribute {attr} must be a positive int, got {v!r}")
+            _reject(domain, f"static attribute {attr} must be a positive int, got {v!r}")
     if not (0.0 < float(domain.discount) <= 1.0):
-        _fail(domain, f"discount must be in (0, 1], got {domain.discount!r}")
+        _reject(domain, f"discount must be in (0, 1], got {domain.discount!r}")
     if not float(domain.reward_range) > 0:
-        _fail(domain, f"reward_range must be positive, got {domain.reward_range!r}")
+        _reject(domain, f"reward_range must be positive, got {domain.reward_range!r}")
     if not isinstance(domain.max_steps, (int, np.integer)) or domain.max_steps <= 0:
-        _fail(domain, f"max_steps must be a positive int, got {domain.max_steps!r}")
+        _reject(domain, f"max_steps must be a positive int, got {domain.max_steps!r}")
+    names = domain.action_names
+    if not isinstance(names, tuple) or len(names) not in (0, domain.num_actions):
+        _reject(domain, f"action_names must be a tuple of num_actions={domain.num_actions} "
+                f"names (or empty), got {names!r}")
+    burst = domain.rollout_burst
+    if not isinstance(burst, (int, np.integer)) or isinstance(burst, bool) or burst <= 0:
+        _reject(domain, f"rollout_burst must be a positive int, got {burst!r}")
+    defaults = domain.default_params()
+    if not isinstance(defaults, dict) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in defaults.values()):
+        _reject(domain, f"default_params() must be a dict of numbers, got {defaults!r}")
     params = domain.make_params() if params is None else params
     A, S, O = domain.num_actions, domain.state_size, domain.num_obs
 
@@ -144,18 +190,18 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
         try:
             return jax.jit(fn)(*args)
         except Exception as e:  # noqa: BLE001 - report any failure as one message
-            _fail(domain, f"{fn_name} is not jit-able or failed: {type(e).__name__}: {e}")
+            _reject(domain, f"{fn_name} is not jit-able or failed: {type(e).__name__}: {e}")
 
     def expect(name, x, shape, dtype_kind):
         x = jnp.asarray(x)
         if x.shape != shape:
-            _fail(domain, f"{name} has shape {x.shape}, expected {shape}")
+            _reject(domain, f"{name} has shape {x.shape}, expected {shape}")
         if dtype_kind == "int" and x.dtype != jnp.int32:
-            _fail(domain, f"{name} has dtype {x.dtype}, expected int32")
+            _reject(domain, f"{name} has dtype {x.dtype}, expected int32")
         if dtype_kind == "bool" and x.dtype != jnp.bool_:
-            _fail(domain, f"{name} has dtype {x.dtype}, expected bool")
+            _reject(domain, f"{name} has dtype {x.dtype}, expected bool")
         if dtype_kind == "float" and not jnp.issubdtype(x.dtype, jnp.floating):
-            _fail(domain, f"{name} has dtype {x.dtype}, expected a float")
+            _reject(domain, f"{name} has dtype {x.dtype}, expected a float")
 
     keys = jax.random.split(jax.random.PRNGKey(seed), num_samples)
     init = jax.vmap(domain.init_state, in_axes=(0, None))
@@ -163,7 +209,7 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     expect("init_state(...)", states[0], (S,), "int")
     again = run("init_state", init, keys, params)
     if not bool(jnp.all(states == again)):
-        _fail(domain, "init_state is not deterministic under a fixed key")
+        _reject(domain, "init_state is not deterministic under a fixed key")
 
     legal = run("legal_actions", jax.vmap(domain.legal_actions, in_axes=(0, None)),
                 states, params)
@@ -188,13 +234,13 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     expect("step(...) reward", r[0, 0], (), "float")
     expect("step(...) done", d[0, 0], (), "bool")
     if not bool(jnp.all(any_legal)):
-        _fail(domain, "legal_actions returned an all-False mask for a reachable state")
+        _reject(domain, "legal_actions returned an all-False mask for a reachable state")
     if not bool(jnp.all((z >= 0) & (z < O))):
         bad = int(z[(z < 0) | (z >= O)][0])
-        _fail(domain, f"step returned observation {bad}, outside [0, num_obs={O})")
+        _reject(domain, f"step returned observation {bad}, outside [0, num_obs={O})")
     again = run("step", jax.vmap(roll), keys, states)
     if not all(bool(jnp.all(x == y)) for x, y in zip(out, again)):
-        _fail(domain, "step is not deterministic under a fixed key")
+        _reject(domain, "step is not deterministic under a fixed key")
 
     flat_s = s.reshape(-1, S)
     flat_a, flat_z = a.reshape(-1), z.reshape(-1)
@@ -216,15 +262,20 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
                 flat_s, params)
         expect("pgs_candidates(...)", c[0], (A,), "bool")
         if not bool(jnp.all(jnp.any(c, axis=-1))):
-            _fail(domain, "pgs_candidates returned an all-False mask")
+            _reject(domain, "pgs_candidates returned an all-False mask")
+        look = run("pgs_lookahead",
+                   jax.vmap(domain.pgs_lookahead, in_axes=(0, 0, None)),
+                   jax.random.split(jax.random.PRNGKey(seed + 2), flat_s.shape[0]),
+                   flat_s, params)
+        expect("pgs_lookahead(...)", look[0], (A,), "float")
         if len(domain.entry_action) != len(domain.entry_feature):
-            _fail(domain, "entry_action and entry_feature must have the same length")
+            _reject(domain, "entry_action and entry_feature must have the same length")
         if any(not 0 <= e < A for e in domain.entry_action):
-            _fail(domain, f"entry_action must lie in [0, num_actions={A})")
+            _reject(domain, f"entry_action must lie in [0, num_actions={A})")
         if any(not 0 <= f < domain.num_features for f in domain.entry_feature):
-            _fail(domain, f"entry_feature must lie in [0, num_features={domain.num_features})")
+            _reject(domain, f"entry_feature must lie in [0, num_features={domain.num_features})")
         if len(set(domain.entry_action)) != len(domain.entry_action):
-            _fail(domain, "each action may belong to at most one IRE entry")
+            _reject(domain, "each action may belong to at most one IRE entry")
         on = jnp.zeros((domain.num_features,), bool)
         fs = run("apply_features", jax.vmap(domain.apply_features, in_axes=(0, None)),
                  flat_s, on)

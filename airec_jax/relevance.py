@@ -32,18 +32,10 @@ def uniform_rollout_action(domain, key, state, params):
 
 
 def pgs_scores(domain, key, state, params):
-    """Score every action by one unshaped look-ahead step on a copy: v_a = p(s) + delta.
-
-    All candidates are stepped at once (vmap over actions). A domain may provide an
-    equivalent, cheaper ``pgs_lookahead(key, state, params)`` (same distribution of every
-    candidate's score, independent across candidates). Returns float32[A]."""
-    if hasattr(domain, "pgs_lookahead"):
-        return domain.pgs_lookahead(key, state, params)
-    actions = jnp.arange(domain.num_actions, dtype=jnp.int32)
-    keys = jax.random.split(key, domain.num_actions)
-    nxt = jax.vmap(lambda k, a: domain.step(k, state, a, params)[0])(keys, actions)
-    delta = jax.vmap(lambda a, s2: domain.pgs_delta(state, a, s2, params))(actions, nxt)
-    return domain.pgs(state, params) + delta
+    """Score every action by one unshaped look-ahead step on a copy: v_a = p(s) + delta,
+    float32[A]: the domain's ``pgs_lookahead`` hook (:class:`airec_jax.domain.Domain`
+    steps every action once; a domain may supply a cheaper equivalent)."""
+    return domain.pgs_lookahead(key, state, params)
 
 
 def pgs_rollout_action(domain, key, state, params):

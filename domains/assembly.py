@@ -118,6 +118,7 @@ def _put(v, i, x):
     return jnp.where(jnp.arange(v.shape[0]) == i, x, v)
 
 
+@dataclasses.dataclass(frozen=True, repr=False)
 class Assembly(Domain):
     name = "assembly"
     discount = 0.95
@@ -131,44 +132,46 @@ class Assembly(Domain):
     STEP_UNIFORMS = 3   # one noisy reading: coin, field, value (u[0] is every coin)
     MOVE_UNIFORMS = 6   # transform, pick, value, one fresh reading
 
-    def __init__(self, layout: Layout = MODEL_LAYOUT):
-        self.layout = layout
+    layout: Layout = MODEL_LAYOUT
+
+    def __post_init__(self):
+        layout = self.layout
         kc = layout.num_containers
-        self.num_containers = kc
-        self.num_poses = POSE_CONTAINER0 + kc
-        self.num_obs = NUM_ACTIVITIES * self.num_poses * 2
-        self.glue_action0 = INSPECT0 + kc
-        self.restock_action0 = self.glue_action0 + 2
-        self.num_actions = self.restock_action0 + kc
-        self.needed0 = STOCK0 + kc
-        self.eflag0 = self.needed0 + kc
-        self.active0 = self.eflag0 + kc
-        self.evidence0 = self.active0 + kc   # d[0..1]
-        self.state_size = self.evidence0 + 2
+        num_poses = POSE_CONTAINER0 + kc
+        glue_action0 = INSPECT0 + kc
+        restock_action0 = glue_action0 + 2
+        needed0 = STOCK0 + kc
+        eflag0 = needed0 + kc
+        active0 = eflag0 + kc
+        evidence0 = active0 + kc             # d[0..1]
+        self._derive(num_containers=kc, num_poses=num_poses,
+                     num_obs=NUM_ACTIVITIES * num_poses * 2, glue_action0=glue_action0,
+                     restock_action0=restock_action0, num_actions=restock_action0 + kc,
+                     needed0=needed0, eflag0=eflag0, active0=active0,
+                     evidence0=evidence0, state_size=evidence0 + 2)
 
         names = layout.container_names or tuple(f"container {k}" for k in range(kc))
-        self.action_names = (("perceive", "inspect truck")
-                             + tuple(f"inspect {n}" for n in names)
-                             + ("bring glue 0", "bring glue 1")
-                             + tuple(f"restock {n}" for n in names))
         # IRE (DOMAINS.md B7): feature 0/1 = glue type, 2+k = container k; table order
         # (glue 0), (glue 1), then per container (inspect k), (restock k).
-        self.num_features = 2 + kc
-        self.entry_action = ((self.glue_action0, self.glue_action0 + 1)
-                             + sum(((INSPECT0 + k, self.restock_action0 + k)
-                                    for k in range(kc)), ()))
-        self.entry_feature = (0, 1) + sum(((2 + k, 2 + k) for k in range(kc)), ())
+        self._derive(
+            action_names=(("perceive", "inspect truck")
+                          + tuple(f"inspect {n}" for n in names)
+                          + ("bring glue 0", "bring glue 1")
+                          + tuple(f"restock {n}" for n in names)),
+            num_features=2 + kc,
+            entry_action=((glue_action0, glue_action0 + 1)
+                          + sum(((INSPECT0 + k, restock_action0 + k)
+                                 for k in range(kc)), ())),
+            entry_feature=(0, 1) + sum(((2 + k, 2 + k) for k in range(kc)), ()))
 
         # Part lists, flattened [truck * width + position], padded with the last part.
         width = max(len(p) for p in layout.parts)
-        self._width = width
-        self._parts = np.array(sum((list(p) + [p[-1]] * (width - len(p))
-                                    for p in layout.parts), []), np.int32)
-        self._nparts = np.array([len(p) for p in layout.parts], np.int32)
-        self._sizes = np.array([NUM_ACTIVITIES, self.num_poses, 2], np.int32)
-
-    def _key(self):
-        return (type(self).__name__, self.name, self.layout.name, self.layout)
+        self._derive(
+            _width=width,
+            _parts=np.array(sum((list(p) + [p[-1]] * (width - len(p))
+                                 for p in layout.parts), []), np.int32),
+            _nparts=np.array([len(p) for p in layout.parts], np.int32),
+            _sizes=np.array([NUM_ACTIVITIES, num_poses, 2], np.int32))
 
     def __repr__(self):
         return f"<Assembly {self.layout.name}>"

@@ -5,6 +5,7 @@ active0..5]. The dead P(needed) variables are dropped (DOMAINS.md A6: nothing re
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -117,6 +118,7 @@ def compact_tick(c, coins, penalise):
     return c, _bits(code, HEAD_BITS + 2, 1) == 1
 
 
+@dataclasses.dataclass(frozen=True, repr=False)
 class Maintenance(Domain):
     name = "maintenance"
     num_actions = 7

@@ -12,6 +12,7 @@ north, south or west side (masked illegal) leaves the robot in place.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import operator
 
@@ -38,6 +39,7 @@ def check_efficiency(distance):
     return 0.5 * (1.0 + jnp.exp2(-distance / HALF_EFFICIENCY_DISTANCE))
 
 
+@dataclasses.dataclass(frozen=True, repr=False)
 class RockSample(Domain):
     name = "rocksample"
     discount = 0.95
@@ -49,20 +51,19 @@ class RockSample(Domain):
     # by scripts/benchmark.py Part 4); results do not depend on it.
     rollout_burst = 4
 
-    def __init__(self, n: int = 7, k: int = 8):
+    n: int = 7
+    k: int = 8
+
+    def __post_init__(self):
+        n, k = self.n, self.k
         if (n, k) not in LAYOUTS:
             raise ValueError(
                 f"rocksample: no layout for (n, k) = ({n}, {k}); allowed: "
                 f"{sorted(LAYOUTS)}")
-        self.n, self.k = int(n), int(k)
-        self.start, self.rocks = LAYOUTS[(n, k)]
-        self.num_actions = CHECK0 + self.k
-        self.state_size = Q0 + self.k
-        self.action_names = (("north", "south", "east", "west", "sample")
-                             + tuple(f"check {i}" for i in range(self.k)))
-
-    def _key(self):
-        return (type(self).__name__, self.name, self.n, self.k)
+        start, rocks = LAYOUTS[(n, k)]
+        self._derive(start=start, rocks=rocks, num_actions=CHECK0 + k, state_size=Q0 + k,
+                     action_names=(("north", "south", "east", "west", "sample")
+                                   + tuple(f"check {i}" for i in range(k))))
 
     def __repr__(self):
         return f"<{type(self).__name__} {self.name}({self.n},{self.k})>"

@@ -7,6 +7,8 @@ door gives +10 (no tiger) or -100 (tiger) and ends the episode (observation 0).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
@@ -19,6 +21,7 @@ TIGER = 0
 STATE_SIZE = 1
 
 
+@dataclasses.dataclass(frozen=True, repr=False)
 class Tiger(Domain):
     name = "tiger"
     num_actions = 3

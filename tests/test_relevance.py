@@ -178,9 +178,8 @@ def test_invalid_knobs_rejected():
 
 
 def test_maintenance_fast_lookahead_has_the_generic_distribution():
-    # The domain's cheaper look-ahead must score every action like stepping a copy.
-    class Generic(type(MAINT)):
-        pgs_lookahead = None
+    # The domain's cheaper look-ahead must score every action like stepping a copy
+    # (Domain's default pgs_lookahead).
     p = MAINT.make_params()
     n = 20000
     keys = jax.random.split(jax.random.PRNGKey(3), n)
@@ -192,15 +191,7 @@ def test_maintenance_fast_lookahead_has_the_generic_distribution():
         jax.random.split(jax.random.PRNGKey(30), n), s)
     ks = jax.random.split(jax.random.PRNGKey(4), n)
     fast = jax.jit(jax.vmap(lambda k, x: MAINT.pgs_lookahead(k, x, p)))(ks, s)
-    actions = jnp.arange(MAINT.num_actions)
-
-    def generic(k, x):
-        keys = jax.random.split(k, MAINT.num_actions)
-        nxt = jax.vmap(lambda kk, a: MAINT.step(kk, x, a, p)[0])(keys, actions)
-        return MAINT.pgs(x, p) + jax.vmap(lambda a, s2: MAINT.pgs_delta(x, a, s2, p))(
-            actions, nxt)
-
-    slow = jax.jit(jax.vmap(generic))(ks, s)
+    slow = jax.jit(jax.vmap(lambda k, x: Domain.pgs_lookahead(MAINT, k, x, p)))(ks, s)
     for a in range(MAINT.num_actions):
         for v in np.unique(np.asarray(slow[:, a])):
             pf, ps = float(jnp.mean(fast[:, a] == v)), float(jnp.mean(slow[:, a] == v))
