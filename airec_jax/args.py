@@ -77,9 +77,10 @@ def add_domain_args(p):
 
 
 def add_planner_args(p):
-    """Every grid, static and traced option, with the table's defaults; the traced ones
-    and the static choices default to None here (= not passed, the table's default), so
-    ``planner_options`` passes only what the user gave."""
+    """Every grid, static and traced option. The grid ones (planner, sims, particles)
+    carry the table's default; the others default to None here (= not given: the
+    table's default applies downstream), so ``planner_options`` passes only what the
+    user gave, and the help still shows each default."""
     for opt in role("grid") + role("static") + role("traced"):
         if opt.role == "grid":
             add_option_arg(p, opt.name)
