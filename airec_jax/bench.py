@@ -19,7 +19,8 @@ import numpy as np
 
 from airec_jax import belief as belief_lib, lane_search, relevance
 from airec_jax.config import ConfigError
-from airec_jax.episode import batch_keys, compile_batch, run_batch_lockstep
+from airec_jax.batch import batch_keys, compile_batch
+from airec_jax.lockstep import run_batch_lockstep
 from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
                               git_commit)
 

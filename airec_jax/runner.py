@@ -17,7 +17,7 @@ import numpy as np
 
 from airec_jax import registry
 from airec_jax.config import ConfigError, KNOB_NAMES, PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, compile_batch
+from airec_jax.batch import batch_keys, compile_batch
 
 _CACHE_READY = False
 

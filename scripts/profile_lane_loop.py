@@ -29,7 +29,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from airec_jax import stream  # noqa: E402
-from airec_jax.episode import batch_keys  # noqa: E402
+from airec_jax.batch import batch_keys  # noqa: E402
 from airec_jax.runner import batched_params, build  # noqa: E402
 
 SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}

@@ -5,7 +5,7 @@ import numpy as np
 
 from airec_jax import belief as belief_lib, registry, relevance, search
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch
+from airec_jax.batch import batch_keys, run_batch
 
 TIGER = registry.get("tiger").domain
 MAINT = registry.get("maintenance").domain

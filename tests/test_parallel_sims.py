@@ -7,7 +7,8 @@ import pytest
 
 from airec_jax import belief as belief_lib, lane_search, registry, relevance
 from airec_jax.config import ConfigError, PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch, run_batch_reference
+from airec_jax.batch import batch_keys, run_batch
+from airec_jax.reference import run_batch_reference
 from airec_jax.runner import batched_params
 
 MAINT = registry.get("maintenance").domain

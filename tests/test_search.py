@@ -8,7 +8,9 @@ import pytest
 
 from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, run_batch, run_batch_lockstep, run_batch_reference
+from airec_jax.batch import batch_keys, run_batch
+from airec_jax.lockstep import run_batch_lockstep
+from airec_jax.reference import run_batch_reference
 from airec_jax.runner import batched_params
 
 MAINT = registry.get("maintenance").domain

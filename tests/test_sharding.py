@@ -8,7 +8,7 @@ SCRIPT = r"""
 import json, jax, jax.numpy as jnp, numpy as np
 from airec_jax import registry
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import run_batch, run_batch_sharded, batch_keys
+from airec_jax.batch import run_batch, run_batch_sharded, batch_keys
 from airec_jax.runner import run_cell
 assert jax.device_count() == 2, jax.devices()
 dom = registry.get("maintenance").domain
