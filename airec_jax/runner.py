@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from airec_jax import registry
+from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.episode import batch_keys, compile_batch
 from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError
 from airec_jax.stats import mean_se
 

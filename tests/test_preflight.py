@@ -58,7 +58,7 @@ def test_estimate_bounds_the_compiled_runner_from_above():
     temporaries) is the ground truth: the estimate never falls below it, nor far above."""
     import jax
 
-    from airec_jax.episode import batch_keys, compile_batch
+    from airec_jax.batch import batch_keys, compile_batch
     from airec_jax.runner import batched_params, build
     spec, cfg, knobs = build("tiger", None, "pomcp", 64)
     E, lanes = 16, 2
