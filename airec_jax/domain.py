@@ -21,6 +21,12 @@ Optional (PGS / RAGE; ``supports_relevance = True``):
   entry_feature: tuple[int]  the feature of each entry
   num_features: int
   apply_features(state, feature_on bool[F]) -> state     write IRE flags into a particle
+
+Optional (intention readout, airec_jax/intentions.py; default: no variables):
+  intention_variables: tuple of (name, labels) pairs   the hidden intentions to score
+  intention_needs: tuple of names    the "needed next" variables among them (lead times;
+                                     their -1 means "nothing needed now")
+  intentions(state) -> int32[V]      value index per variable, -1 = none / undefined now
 """
 from __future__ import annotations
 
@@ -85,6 +91,15 @@ class Domain:
 
     def apply_features(self, state, feature_on):
         return state
+
+    # Intention readout (optional; see the module docstring). Not annotated on purpose:
+    # plain class attributes, overridden per domain (a property where labels depend on
+    # the instance).
+    intention_variables = ()
+    intention_needs = ()
+
+    def intentions(self, state):
+        return jnp.zeros((0,), jnp.int32)
 
     # Hashable by identity of configuration, so jit caches per domain instance.
     def _key(self):

@@ -428,3 +428,33 @@ class Assembly(Domain):
         n = min(NUM_PARTICLE_CONTAINERS, self.num_containers)   # quirk Q17
         flags = jnp.asarray(feature_on)[2:2 + n].astype(jnp.int32)
         return state.at[self.active0:self.active0 + n].set(flags)
+
+    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    # "glue truck i": the glue type truck i needs (hidden until inspected or glued).
+    # "container": the container of the worker's next part while it is empty, i.e. the
+    # restock the worker needs before it can go on (the worker is deterministic, so the
+    # need is known before the failed assembly that marks it needed); -1 when the next
+    # part is in stock, or the worker is gluing or done.
+    @property
+    def intention_variables(self):
+        names = self.layout.container_names or tuple(
+            f"container {k}" for k in range(self.num_containers))
+        return (("glue truck 0", ("glue 0", "glue 1")),
+                ("glue truck 1", ("glue 0", "glue 1")),
+                ("container", names))
+
+    intention_needs = ("container",)
+
+    def intentions(self, state):
+        f = self.unpack(state)
+        cur = f["cur"]
+        asm_c = _pick(f["asm"], cur)
+        has_part = asm_c < _pick(jnp.asarray(self._nparts), cur)
+        slot = cur * self._width + jnp.clip(asm_c, 0, self._width - 1)
+        nxt = _pick(jnp.asarray(self._parts), slot)
+        # A part is "next" until it is assembled: while the worker fails at it (ASSEMBLE,
+        # FAIL; WAIT) asm has not moved, so it stays the need until the restock lands.
+        empty = _pick(f["stock"], nxt) == 0
+        finished = (f["done"][0] == 1) & (f["done"][1] == 1)
+        container = jnp.where(has_part & empty & ~finished, nxt, -1)
+        return jnp.stack([f["type"][0], f["type"][1], container]).astype(jnp.int32)

@@ -342,3 +342,22 @@ class Maintenance(Domain):
 
     def apply_features(self, state, feature_on):
         return state.at[ACTIVE0:ACTIVE0 + NUM_TOOLS].set(feature_on.astype(jnp.int32))
+
+    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    # "faulty": which elements are not OK now, (1 - ok0) + 2 (1 - ok1) (a repair moves it
+    # towards "neither"). "tool": the tool the worker's current activity requires while it
+    # is absent (what the worker lacks right now; the tick that enters such an activity is
+    # the one that marks it needed, DOMAINS.md A2 stage iii), -1 when it lacks none.
+    intention_variables = (("faulty", ("neither", "board", "compartment", "both")),
+                           ("tool", ("screwdriver", "multimeter", "part")))
+    intention_needs = ("tool",)
+
+    def intentions(self, state):
+        act, pose = state[ACT], state[POSE]
+        faulty = (1 - state[OK0]) + 2 * (1 - state[OK0 + 1])
+        req = jnp.where((act == SCREW) & (pose == COMPARTMENT), 0,
+                        jnp.where((act == INSPECT) & (pose == BOARD), 1,
+                                  jnp.where((act == REPLACE) & (pose == BOARD), 2, -1)))
+        present = state[PRESENT0 + jnp.maximum(req, 0)] == 1
+        tool = jnp.where((req >= 0) & ~present, req, -1)
+        return jnp.stack([faulty, tool]).astype(jnp.int32)

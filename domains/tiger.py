@@ -67,3 +67,10 @@ class Tiger(Domain):
 
     def worker_activity(self, state):
         return jnp.int32(-1)
+
+    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    intention_variables = (("tiger", ("left", "right")),)
+
+    def intentions(self, state):
+        """int32[1]: where the tiger is (0 left, 1 right)."""
+        return state[TIGER:TIGER + 1].astype(jnp.int32)
