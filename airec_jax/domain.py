@@ -42,6 +42,12 @@ Optional (PGS / RAGE; ``supports_relevance = True``, default False):
   apply_features(state, feature_on bool[F]) -> state     write IRE flags into a particle
       (default: the state unchanged)
 
+Optional (intention readout, airec_jax/intentions.py; default: no variables):
+  intention_variables: tuple of (name, labels) pairs   the hidden intentions to score
+  intention_needs: tuple of names    the "needed next" variables among them (lead times;
+                                     their -1 means "nothing needed now")
+  intentions(state) -> int32[V]      value index per variable, -1 = none / undefined now
+
 :func:`check_domain` checks every one of these.
 """
 from __future__ import annotations
@@ -125,6 +131,15 @@ class Domain:
         nxt = jax.vmap(lambda k, a: self.step(k, state, a, params)[0])(keys, actions)
         delta = jax.vmap(lambda a, s2: self.pgs_delta(state, a, s2, params))(actions, nxt)
         return self.pgs(state, params) + delta
+
+    # Intention readout (optional; see the module docstring). Not annotated on purpose:
+    # plain class attributes, overridden per domain (a property where labels depend on
+    # the instance).
+    intention_variables = ()
+    intention_needs = ()
+
+    def intentions(self, state):
+        return jnp.zeros((0,), jnp.int32)
 
     def __repr__(self):
         return f"<{type(self).__name__} {self.name}>"
