@@ -91,7 +91,9 @@ def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, 
 
 def update(domain, cfg, key, old_belief, old_count, search_out, action, obs, params,
            enabled=True):
-    """The next belief after the real step (action, obs): (int32[C, S], count).
+    """The next belief after the real step (action, obs): (int32[C, S], count,
+    kept), where ``kept`` counts the particles before the local-move top-up (so
+    count - kept particles were reinvigorated).
 
     ``enabled=False`` (a finished episode in a batch) skips the attempt loops."""
     k_rej, k_tr = jax.random.split(key)
@@ -100,5 +102,6 @@ def update(domain, cfg, key, old_belief, old_count, search_out, action, obs, par
     else:
         buf, n = rejection_particles(domain, cfg, k_rej, old_belief, old_count, action, obs,
                                      params, enabled)
-    return add_transforms(domain, cfg, k_tr, old_belief, old_count, buf, n, action, obs,
-                          params, enabled)
+    buf, count = add_transforms(domain, cfg, k_tr, old_belief, old_count, buf, n, action,
+                                obs, params, enabled)
+    return buf, count, n

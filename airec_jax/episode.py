@@ -15,8 +15,9 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax import belief as belief_lib, relevance
+from airec_jax import belief as belief_lib, intentions, relevance
 from airec_jax.search_core import final_action
+from airec_jax.tree import ROOT, q_values
 
 
 @chex.dataclass(frozen=True)
@@ -30,6 +31,13 @@ class EpisodeResult:
     actions, observations: int32[T]  per step (-1 after the end)
     rewards: float32[T]         per step (0 after the end)
     activity: int32[T]          the true worker activity after each step (-1 after the end)
+    root_visits: int32[T, A]    the search's visits of each root action (0 after the end)
+    q_values: float32[T, A]     the root's mean value of each action (0 if untried)
+    belief_size: int32[T]       particles the search started from
+    reinvigorated: int32[T]     local-move particles added to the next belief
+    intent_posterior: float32[T, V, K+1]  the next belief's histogram of each intention
+                                variable (airec_jax/intentions.py; 0 in the fallback)
+    intent_truth: int32[T, V]   its true value after the step (-1: none / after the end)
     """
     discounted_return: chex.Array
     undiscounted_return: chex.Array
@@ -40,6 +48,17 @@ class EpisodeResult:
     observations: chex.Array
     rewards: chex.Array
     activity: chex.Array
+    root_visits: chex.Array
+    q_values: chex.Array
+    belief_size: chex.Array
+    reinvigorated: chex.Array
+    intent_posterior: chex.Array
+    intent_truth: chex.Array
+
+
+# Per-step records kept in the carry and returned unchanged in the EpisodeResult.
+STEP_RECORDS = ("actions", "observations", "rewards", "activity", "root_visits", "q_values",
+                "belief_size", "reinvigorated", "intent_posterior", "intent_truth")
 
 
 @chex.dataclass(frozen=True)
@@ -51,7 +70,7 @@ class EpisodeCarry:
     fallback: bool  the belief emptied; the rollout policy plays on.
     table: IRE feature table; feature_on: bool[F] the features IRE keeps.
     disc_ret, undisc_ret, disc: float32  returns so far and gamma^t.
-    actions, observations, rewards, activity: [T] per step, as in EpisodeResult.
+    actions ... intent_truth: the per-step records (STEP_RECORDS), as in EpisodeResult.
     """
     t: chex.Array
     done: chex.Array
@@ -68,6 +87,12 @@ class EpisodeCarry:
     observations: chex.Array
     rewards: chex.Array
     activity: chex.Array
+    root_visits: chex.Array
+    q_values: chex.Array
+    belief_size: chex.Array
+    reinvigorated: chex.Array
+    intent_posterior: chex.Array
+    intent_truth: chex.Array
 
 
 def init_carry(domain, cfg, key, params):
@@ -76,6 +101,8 @@ def init_carry(domain, cfg, key, params):
     k_true, k_bel, k_steps = jax.random.split(key, 3)
     bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params)
     F = max(domain.num_features, 1)
+    A, V = domain.num_actions, len(intentions.variables(domain))
+    K = intentions.num_values(domain)
     return EpisodeCarry(
         t=jnp.int32(0), done=jnp.bool_(False), state=domain.init_state(k_true, params),
         belief=bel, count=count, fallback=jnp.bool_(False),
@@ -83,6 +110,10 @@ def init_carry(domain, cfg, key, params):
         disc_ret=jnp.float32(0.0), undisc_ret=jnp.float32(0.0), disc=jnp.float32(1.0),
         actions=jnp.full((T,), -1, jnp.int32), observations=jnp.full((T,), -1, jnp.int32),
         rewards=jnp.zeros((T,), jnp.float32), activity=jnp.full((T,), -1, jnp.int32),
+        root_visits=jnp.zeros((T, A), jnp.int32), q_values=jnp.zeros((T, A), jnp.float32),
+        belief_size=jnp.zeros((T,), jnp.int32), reinvigorated=jnp.zeros((T,), jnp.int32),
+        intent_posterior=jnp.zeros((T, V, K + 1), jnp.float32),
+        intent_truth=jnp.full((T, V), -1, jnp.int32),
     ), k_steps
 
 
@@ -110,7 +141,7 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
     a = jnp.where(c.fallback, a_fb, a_plan)
     s2, z, r, done = domain.step(k_env, c.state, a, params)
 
-    new_bel, new_count = belief_lib.update(
+    new_bel, new_count, kept = belief_lib.update(
         domain, cfg, k_bel_up, c.belief, search_count(c), out, a, z, params,
         enabled=enabled & ~c.fallback & ~done)
     empty = ~c.fallback & ~done & (new_count == 0)
@@ -119,6 +150,10 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
         feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
         new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
     keep_old = c.fallback          # the belief no longer matters in the fallback
+    # The robot's view after the step: the next belief's intention histogram (none once
+    # the belief has emptied) against the truth of the state it describes.
+    post_count = jnp.where(keep_old | empty, 0, new_count)
+    post, true_int = intentions.readout(domain, new_bel, post_count, s2)
     return EpisodeCarry(
         t=t + 1, done=done, state=s2,
         belief=jnp.where(keep_old, c.belief, new_bel),
@@ -130,6 +165,13 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
         actions=c.actions.at[t].set(a), observations=c.observations.at[t].set(z),
         rewards=c.rewards.at[t].set(r),
         activity=c.activity.at[t].set(domain.worker_activity(s2)),
+        root_visits=c.root_visits.at[t].set(out.tree.child_visits[ROOT]),
+        q_values=c.q_values.at[t].set(q_values(out.tree, ROOT)),
+        belief_size=c.belief_size.at[t].set(jnp.where(c.fallback, 0, c.count)),
+        reinvigorated=c.reinvigorated.at[t].set(
+            jnp.where(keep_old, 0, new_count - kept).astype(jnp.int32)),
+        intent_posterior=c.intent_posterior.at[t].set(post),
+        intent_truth=c.intent_truth.at[t].set(true_int),
     )
 
 
@@ -137,5 +179,4 @@ def result(c: EpisodeCarry) -> EpisodeResult:
     return EpisodeResult(
         discounted_return=c.disc_ret, undiscounted_return=c.undisc_ret, steps=c.t,
         terminal=c.done, belief_empty=c.fallback.astype(jnp.int32),
-        actions=c.actions, observations=c.observations, rewards=c.rewards,
-        activity=c.activity)
+        **{f: getattr(c, f) for f in STEP_RECORDS})

@@ -46,8 +46,6 @@ from __future__ import annotations
 
 import math
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 LOG_LOSS_FLOOR = 1e-6
@@ -75,6 +73,7 @@ def needs(domain) -> tuple:
 # ---- in the jitted step -------------------------------------------------------------------
 def truth(domain, state):
     """int32[V]: the true value index of each variable in ``state`` (-1 = none)."""
+    import jax.numpy as jnp
     if not variables(domain):
         return jnp.zeros((0,), jnp.int32)
     return jnp.asarray(domain.intentions(state), jnp.int32)
@@ -83,6 +82,8 @@ def truth(domain, state):
 def posterior(domain, belief, count):
     """float32[V, K+1]: each variable's histogram over particles ``belief[:count]``
     (int32[C, S]), normalised by count; column K counts -1 ("none")."""
+    import jax
+    import jax.numpy as jnp
     V, K = len(variables(domain)), num_values(domain)
     if V == 0:
         return jnp.zeros((0, K + 1), jnp.float32)

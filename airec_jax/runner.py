@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax import registry
+from airec_jax import registry, traces
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError
@@ -148,11 +148,7 @@ def run_cell(domain: str, setting: str | None = None,
         "params": {k: float(v) for k, v in dom.make_params(**spec.params).items()},
         "jax_version": jax.__version__, "device": device_name(), "git_commit": git_commit(),
     }
+    summary["intentions"] = traces.intention_summary(dom, res)
     if return_traces:
-        summary["traces"] = {
-            "actions": np.asarray(res.actions).tolist(),
-            "observations": np.asarray(res.observations).tolist(),
-            "rewards": np.asarray(res.rewards).tolist(),
-            "activity": np.asarray(res.activity).tolist(),
-        }
+        summary["traces"] = traces.episode_traces(dom, res)
     return summary
