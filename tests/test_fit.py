@@ -13,10 +13,11 @@ from domains import maintenance as mt
 E_TRUE, A_TRUE = 0.75, 0.85
 
 
-def _head_of(state):
-    f = mt.Maintenance.unpack(np.asarray(state))
-    return int(fit._head(int(f["act"]), int(f["pose"]), int(f["out"]), int(f["ok0"]),
-                         int(f["ok1"]), int(f["insp0"]), int(f["insp1"])))
+def _head_of(states):
+    """Head values of packed states [..., S] (numpy)."""
+    x = np.asarray(states)
+    return fit._head(x[..., mt.ACT], x[..., mt.POSE], x[..., mt.OUT], x[..., mt.OK0],
+                     x[..., mt.OK0 + 1], x[..., mt.INSP0], x[..., mt.INSP0 + 1])
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +48,11 @@ def test_one_step_model_matches_domain_sampling():
         present = rng.integers(0, 2, 6)
         s = s.at[mt.PRESENT0:mt.PRESENT0 + 6].set(jnp.asarray(present, jnp.int32))
         p = int(present[0] | present[1] << 1 | present[2] << 2)
-        i = idx[_head_of(s)]
+        i = idx[int(_head_of(s))]
         for action in range(7):
             s2, z, _, _ = step(jax.random.split(jax.random.PRNGKey(100 * k + action), n),
                                s, action, params)
-            h2 = [idx[_head_of(x)] for x in np.asarray(s2)]   # KeyError: unreachable
+            h2 = [idx[h] for h in _head_of(s2).tolist()]   # KeyError: unreachable
             emp = np.zeros((40, len(heads)))
             np.add.at(emp, (np.asarray(z), h2), 1.0 / n)
             if action == 0:

@@ -1,0 +1,197 @@
+"""Recovery study for ``airec fit`` and the closed loop (issue #15 item 4).
+
+1. Recovery: Maintenance traces simulated with known parameters by the planning-free
+   policy of :func:`airec_jax.fit.simulate` (expertise 0.5 / 0.75 / 0.9, accuracy 0.85,
+   25 / 100 / 400 episodes), fitted by maximum likelihood; prints true value, estimate,
+   stderr, |z| and writes results/fit/recovery.json with provenance.
+2. Closed loop (``--closed-loop``): fit on simulated traces at the true setting, then
+   play the same seeded episodes in the *true* world with a planner whose model uses
+   (a) the true and (b) the fitted parameters. The stock runner uses one parameter set
+   for world and model, so this uses :func:`run_mismatched` (the lock-step runner with
+   the world's step on separate parameters; with equal parameters it reproduces
+   ``airec run`` exactly, which the script checks).
+
+    nice python3 scripts/fit_recovery.py [--episodes 25 100 400] [--closed-loop]
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from airec_jax import fit  # noqa: E402
+from airec_jax.runner import (device_name, enable_compilation_cache, git_commit,  # noqa: E402
+                              mean_se)
+
+
+# ---- closed loop: world on true parameters, planner on its own -----------------------
+def _real_step_env(domain, cfg, knobs, params, env_params, c, keys, out, enabled=True):
+    """episode._real_step with the environment's step on ``env_params``."""
+    from airec_jax import belief as belief_lib, relevance, search as search_lib
+    _, k_final, k_env, k_bel_up, k_fb, k_ire = keys
+    t = c["t"]
+    legal = domain.legal_actions(c["belief"][0], params)
+    if cfg.use_ire:
+        legal = legal & relevance.final_action_mask(domain, c["feature_on"])
+    a_plan = search_lib.final_action(domain, k_final, out.tree, legal)
+    a_fb = relevance.rollout_action(domain, cfg, k_fb, c["state"], params)
+    a = jnp.where(c["fallback"], a_fb, a_plan)
+    s2, z, r, done = domain.step(k_env, c["state"], a, env_params)
+    new_bel, new_count = belief_lib.update(
+        domain, cfg, k_bel_up, c["belief"], jnp.maximum(c["count"], 1), out, a, z, params,
+        enabled=enabled & ~c["fallback"] & ~done)
+    empty = ~c["fallback"] & ~done & (new_count == 0)
+    table, feature_on = out.table, c["feature_on"]
+    if cfg.use_ire:
+        feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
+        new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
+    keep_old = c["fallback"]
+    return dict(
+        t=t + 1, done=done, state=s2,
+        belief=jnp.where(keep_old, c["belief"], new_bel),
+        count=jnp.where(keep_old, c["count"], new_count),
+        fallback=c["fallback"] | empty, table=table, feature_on=feature_on,
+        disc_ret=c["disc_ret"] + c["disc"] * r, undisc_ret=c["undisc_ret"] + r,
+        disc=c["disc"] * domain.discount,
+        actions=c["actions"].at[t].set(a), observations=c["observations"].at[t].set(z),
+        rewards=c["rewards"].at[t].set(r),
+        activity=c["activity"].at[t].set(domain.worker_activity(s2)))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def run_mismatched(domain, cfg, keys, params, env_params, knobs):
+    """episode.run_batch_lockstep, planner model on ``params``, world on ``env_params``
+    (both with a leading [B] axis)."""
+    from airec_jax import episode, lane_search
+    T = domain.max_steps
+    c0, k_steps = jax.vmap(lambda k, p: episode._init_carry(domain, cfg, k, p))(keys, params)
+
+    def body(c):
+        active = (c["t"] < T) & ~c["done"]
+        ks = jax.vmap(episode._step_keys)(k_steps, c["t"])
+        out = lane_search.search_lanes(domain, cfg, knobs, params, ks[:, 0], c["belief"],
+                                       jnp.maximum(c["count"], 1), c["table"],
+                                       active & ~c["fallback"])
+        new = jax.vmap(lambda p, pe, ci, k, o, en: _real_step_env(
+            domain, cfg, knobs, p, pe, ci, k, o, en))(params, env_params, c, ks, out, active)
+        return jax.tree.map(
+            lambda n, o: jnp.where(active.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, c)
+
+    c = jax.lax.while_loop(lambda c: jnp.any((c["t"] < T) & ~c["done"]), body, c0)
+    return episode._result(c)
+
+
+def closed_loop(args, log):
+    from airec_jax import episode, registry, runner
+    spec, cfg, knobs = runner.build("maintenance", args.setting, args.planner, args.sims)
+    dom = spec.domain
+    true = {k: float(v) for k, v in dom.make_params(**spec.params).items()}
+    tr = fit.simulate(args.fit_episodes, true["expertise"], true["accuracy"],
+                      seed=args.seed + 1)
+    r = fit.fit_traces(tr)
+    fitted = {k: r[k]["estimate"] for k in fit.PARAMS}
+    log(f"closed loop: {args.setting} (expertise {true['expertise']}, accuracy "
+        f"{true['accuracy']}); fitted on {args.fit_episodes} simulated episodes: "
+        + ", ".join(f"{k} {r[k]['estimate']:.4f} +- {r[k]['stderr']:.4f}"
+                    for k in fit.PARAMS))
+    E = args.loop_episodes
+    keys = episode.batch_keys(args.seed, np.arange(E))
+    bp = lambda p: runner.batched_params(dom, p, E)
+    out = {"true_params": true, "fitted": {k: r[k] for k in fit.PARAMS},
+           "fit_episodes": args.fit_episodes, "planner": args.planner, "sims": args.sims,
+           "episodes": E, "seed": args.seed, "setting": args.setting}
+    rets = {}
+    for name, model in (("true", true), ("fitted", fitted)):
+        t0 = time.perf_counter()
+        res = jax.block_until_ready(run_mismatched(dom, cfg, keys, bp(model), bp(true), knobs))
+        rets[name] = np.asarray(res.discounted_return, np.float64)
+        m, se = mean_se(rets[name])
+        out[name] = {"discounted_return_mean": m, "discounted_return_se": se,
+                     "mean_steps": float(np.mean(np.asarray(res.steps))),
+                     "episode_returns": rets[name].tolist(),
+                     "seconds": time.perf_counter() - t0}
+        log(f"  planner model {name:6s}: discounted return {m:8.3f} +- {se:.3f}  "
+            f"({time.perf_counter() - t0:.0f} s)")
+    d = rets["fitted"] - rets["true"]
+    dm, dse = mean_se(d)
+    out["paired_difference"] = {"mean": dm, "se": dse}
+    log(f"  fitted - true (paired, same seeds): {dm:+.3f} +- {dse:.3f}")
+    if args.check_runner:
+        ref = runner.run_cell("maintenance", args.setting, args.planner, args.sims, E,
+                              args.seed)
+        same = np.array_equal(np.asarray(ref["episode_returns"], np.float32),
+                              rets["true"].astype(np.float32))
+        out["true_model_reproduces_airec_run"] = bool(same)
+        log(f"  true-model run equals airec run's episode returns: {same}")
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, nargs="+", default=[25, 100, 400])
+    ap.add_argument("--expertise", type=float, nargs="+", default=[0.5, 0.75, 0.9])
+    ap.add_argument("--accuracy", type=float, default=0.85)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--labels", action="store_true", help="also fit with activity labels")
+    ap.add_argument("--no-recovery", action="store_true")
+    ap.add_argument("--closed-loop", action="store_true")
+    ap.add_argument("--setting", default="medium")
+    ap.add_argument("--planner", default="pomcp")
+    ap.add_argument("--sims", type=int, default=256)
+    ap.add_argument("--loop-episodes", type=int, default=100)
+    ap.add_argument("--fit-episodes", type=int, default=100)
+    ap.add_argument("--check-runner", action="store_true",
+                    help="check the true-model run against airec run (costs a third run)")
+    ap.add_argument("--out", default="results/fit/recovery.json")
+    args = ap.parse_args(argv)
+    enable_compilation_cache()
+    lines = []
+
+    def log(s):
+        print(s, flush=True)
+        lines.append(s)
+
+    doc = {"command": " ".join(["python3"] + sys.argv), "config": vars(args),
+           "seed": args.seed, "git_commit": git_commit(), "jax_version": jax.__version__,
+           "device": device_name(), "policy": "fit.simulate (reactive, eps 0.1)"}
+    if not args.no_recovery:
+        rows = []
+        log(f"{'labels':6s} {'param':9s} {'true':>5s} {'episodes':>8s} {'estimate':>9s} "
+            f"{'stderr':>8s} {'|z|':>5s}")
+        for e in args.expertise:
+            for i, n in enumerate(args.episodes):
+                tr = fit.simulate(n, e, args.accuracy, seed=args.seed * 1000 + 17 * i
+                                  + int(round(100 * e)))
+                for labels in ((False, True) if args.labels else (False,)):
+                    t0 = time.perf_counter()
+                    r = fit.fit_traces(tr, use_labels=labels)
+                    for k, true in (("expertise", e), ("accuracy", args.accuracy)):
+                        est, se = r[k]["estimate"], r[k]["stderr"]
+                        z = abs(est - true) / se
+                        rows.append(dict(param=k, true=true, episodes=n, labels=labels,
+                                         estimate=est, stderr=se, abs_z=z,
+                                         steps=r["steps"], iterations=r["iterations"],
+                                         seconds=time.perf_counter() - t0))
+                        log(f"{str(labels):6s} {k:9s} {true:5.2f} {n:8d} {est:9.4f} "
+                            f"{se:8.4f} {z:5.2f}")
+        zs = np.array([r["abs_z"] for r in rows])
+        log(f"{np.mean(zs < 1):.2f} of |z| < 1, {np.mean(zs < 2):.2f} < 2, max {zs.max():.2f}")
+        doc["recovery"] = rows
+    if args.closed_loop:
+        doc["closed_loop"] = closed_loop(args, log)
+    doc["log"] = lines
+    from airec_jax.io import write_json_atomic
+    write_json_atomic(args.out, doc)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
