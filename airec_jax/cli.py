@@ -5,7 +5,7 @@ The arguments and helpers shared by the subcommands live in :mod:`airec_jax.args
 """
 from __future__ import annotations
 
-from airec_jax import bench_cli, sweep_cli, view
+from airec_jax import bench_cli, fit_cli, sweep_cli, view
 from airec_jax.args import (Parser, add_domain_args, add_planner_args, add_run_args, fail,
                             planner_options)
 from airec_jax.options import ConfigError
@@ -51,6 +51,7 @@ def make_parser():
     sweep_cli.add_commands(sub)
     bench_cli.add_command(sub)
     view.add_view_parser(sub)
+    fit_cli.add_fit_parser(sub)
     return parser
 
 

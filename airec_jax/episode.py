@@ -128,9 +128,10 @@ def search_count(c: EpisodeCarry):
 
 
 def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
-              enabled=True) -> EpisodeCarry:
+              enabled=True, env_params=None) -> EpisodeCarry:
     """Everything after the search (SearchOutput ``out``): act, observe, update the
-    belief and the features."""
+    belief and the features. The real world steps on ``env_params`` (default: the
+    planner's ``params``)."""
     _, k_final, k_env, k_bel_up, k_fb, k_ire = keys
     t = c.t
     legal = domain.legal_actions(c.belief[0], params)
@@ -139,7 +140,8 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
     a_plan = final_action(domain, k_final, out.tree, legal)
     a_fb = relevance.rollout_action(domain, cfg, k_fb, c.state, params)
     a = jnp.where(c.fallback, a_fb, a_plan)
-    s2, z, r, done = domain.step(k_env, c.state, a, params)
+    s2, z, r, done = domain.step(k_env, c.state, a, params if env_params is None
+                                 else env_params)
 
     new_bel, new_count, kept = belief_lib.update(
         domain, cfg, k_bel_up, c.belief, search_count(c), out, a, z, params,

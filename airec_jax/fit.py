@@ -163,10 +163,31 @@ def emission(a):
 
 
 # ---- data ----------------------------------------------------------------------------
+def padded_traces(traces, fields=("actions", "observations", "rewards", "activity")):
+    """The run JSON's traces, a list of per-episode dicts of unpadded step lists, as one
+    dict of [episodes][steps] lists padded with -1; a dict is returned as it is."""
+    if not isinstance(traces, list):
+        return traces
+    if not traces or not all(isinstance(e, dict) for e in traces):
+        raise FitError("traces must be a non-empty list of episodes (objects)")
+    out = {}
+    for k in fields:
+        if not all(k in e for e in traces):
+            continue
+        rows = [list(e[k]) if isinstance(e[k], list) else e[k] for e in traces]
+        if not all(isinstance(r, list) for r in rows):
+            raise FitError(f"traces field {k!r} must be a list of steps in every episode")
+        T = max(len(r) for r in rows)
+        out[k] = [r + [-1] * (T - len(r)) for r in rows]
+    return out
+
+
 def prepare(traces, use_labels=False, max_steps=mt.Maintenance.max_steps):
     """Validated arrays for :func:`log_likelihood` from a traces dict (the ``traces``
     of ``airec run --traces --json``): actions, observations [E, T] (-1 padded), and with
-    ``use_labels`` the activity. FitError (naming the field) on bad input."""
+    ``use_labels`` the activity; the run JSON's per-episode list (one dict per episode,
+    each its own length) is padded first. FitError (naming the field) on bad input."""
+    traces = padded_traces(traces)
     if not isinstance(traces, dict):
         raise FitError("traces must be an object with 'actions' and 'observations'")
     need = ["actions", "observations"] + (["activity"] if use_labels else [])

@@ -19,9 +19,14 @@ from airec_jax.episode import (EpisodeResult, init_carry, real_step, real_step_k
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def run_batch_lockstep(domain, cfg, keys, params, knobs) -> EpisodeResult:
-    """Run len(keys) episodes in lock step. params: pytree with a leading batch axis [B]."""
+def run_batch_lockstep(domain, cfg, keys, params, knobs, env_params=None) -> EpisodeResult:
+    """Run len(keys) episodes in lock step. params: pytree with a leading batch axis [B].
+
+    ``env_params`` (same shape; default ``params``): the parameters the real world runs
+    on, where they differ from the planner's model (a mismatched or fitted model,
+    ``scripts/fit_recovery.py``); the initial states are drawn with the planner's."""
     T = domain.max_steps
+    env_params = params if env_params is None else env_params
     c0, k_steps = jax.vmap(lambda k, p: init_carry(domain, cfg, k, p))(keys, params)
 
     def body(c):
@@ -29,8 +34,9 @@ def run_batch_lockstep(domain, cfg, keys, params, knobs) -> EpisodeResult:
         ks = jax.vmap(real_step_keys)(k_steps, c.t)
         out = lane_search.search_lanes(domain, cfg, knobs, params, ks[:, 0], c.belief,
                                        search_count(c), c.table, active & ~c.fallback)
-        new = jax.vmap(lambda p, ci, k, o, en: real_step(domain, cfg, knobs, p, ci, k, o, en))(
-            params, c, ks, out, active)
+        new = jax.vmap(lambda p, pe, ci, k, o, en: real_step(
+            domain, cfg, knobs, p, ci, k, o, en, env_params=pe))(
+            params, env_params, c, ks, out, active)
         return lane_search.where_lanes(active, new, c)
 
     return result(jax.lax.while_loop(lambda c: jnp.any((c.t < T) & ~c.done), body, c0))

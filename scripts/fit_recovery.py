@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
@@ -24,7 +23,6 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from airec_jax import fit  # noqa: E402
@@ -33,64 +31,16 @@ from airec_jax.runner import (device_name, enable_compilation_cache, git_commit,
 
 
 # ---- closed loop: world on true parameters, planner on its own -----------------------
-def _real_step_env(domain, cfg, knobs, params, env_params, c, keys, out, enabled=True):
-    """episode._real_step with the environment's step on ``env_params``."""
-    from airec_jax import belief as belief_lib, relevance, search as search_lib
-    _, k_final, k_env, k_bel_up, k_fb, k_ire = keys
-    t = c["t"]
-    legal = domain.legal_actions(c["belief"][0], params)
-    if cfg.use_ire:
-        legal = legal & relevance.final_action_mask(domain, c["feature_on"])
-    a_plan = search_lib.final_action(domain, k_final, out.tree, legal)
-    a_fb = relevance.rollout_action(domain, cfg, k_fb, c["state"], params)
-    a = jnp.where(c["fallback"], a_fb, a_plan)
-    s2, z, r, done = domain.step(k_env, c["state"], a, env_params)
-    new_bel, new_count = belief_lib.update(
-        domain, cfg, k_bel_up, c["belief"], jnp.maximum(c["count"], 1), out, a, z, params,
-        enabled=enabled & ~c["fallback"] & ~done)
-    empty = ~c["fallback"] & ~done & (new_count == 0)
-    table, feature_on = out.table, c["feature_on"]
-    if cfg.use_ire:
-        feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
-        new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
-    keep_old = c["fallback"]
-    return dict(
-        t=t + 1, done=done, state=s2,
-        belief=jnp.where(keep_old, c["belief"], new_bel),
-        count=jnp.where(keep_old, c["count"], new_count),
-        fallback=c["fallback"] | empty, table=table, feature_on=feature_on,
-        disc_ret=c["disc_ret"] + c["disc"] * r, undisc_ret=c["undisc_ret"] + r,
-        disc=c["disc"] * domain.discount,
-        actions=c["actions"].at[t].set(a), observations=c["observations"].at[t].set(z),
-        rewards=c["rewards"].at[t].set(r),
-        activity=c["activity"].at[t].set(domain.worker_activity(s2)))
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
 def run_mismatched(domain, cfg, keys, params, env_params, knobs):
-    """episode.run_batch_lockstep, planner model on ``params``, world on ``env_params``
-    (both with a leading [B] axis)."""
-    from airec_jax import episode, lane_search
-    T = domain.max_steps
-    c0, k_steps = jax.vmap(lambda k, p: episode._init_carry(domain, cfg, k, p))(keys, params)
-
-    def body(c):
-        active = (c["t"] < T) & ~c["done"]
-        ks = jax.vmap(episode._step_keys)(k_steps, c["t"])
-        out = lane_search.search_lanes(domain, cfg, knobs, params, ks[:, 0], c["belief"],
-                                       jnp.maximum(c["count"], 1), c["table"],
-                                       active & ~c["fallback"])
-        new = jax.vmap(lambda p, pe, ci, k, o, en: _real_step_env(
-            domain, cfg, knobs, p, pe, ci, k, o, en))(params, env_params, c, ks, out, active)
-        return jax.tree.map(
-            lambda n, o: jnp.where(active.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, c)
-
-    c = jax.lax.while_loop(lambda c: jnp.any((c["t"] < T) & ~c["done"]), body, c0)
-    return episode._result(c)
+    """Episodes with the planner's model on ``params`` and the world on ``env_params``
+    (both with a leading [B] axis): the lock-step runner, which takes both."""
+    from airec_jax.lockstep import run_batch_lockstep
+    return run_batch_lockstep(domain, cfg, keys, params, knobs, env_params)
 
 
 def closed_loop(args, log):
-    from airec_jax import episode, registry, runner
+    from airec_jax import runner
+    from airec_jax.batch import batch_keys
     spec, cfg, knobs = runner.build("maintenance", args.setting, args.planner, args.sims)
     dom = spec.domain
     true = {k: float(v) for k, v in dom.make_params(**spec.params).items()}
@@ -103,7 +53,7 @@ def closed_loop(args, log):
         + ", ".join(f"{k} {r[k]['estimate']:.4f} +- {r[k]['stderr']:.4f}"
                     for k in fit.PARAMS))
     E = args.loop_episodes
-    keys = episode.batch_keys(args.seed, np.arange(E))
+    keys = batch_keys(args.seed, np.arange(E))
     bp = lambda p: runner.batched_params(dom, p, E)
     out = {"true_params": true, "fitted": {k: r[k] for k in fit.PARAMS},
            "fit_episodes": args.fit_episodes, "planner": args.planner, "sims": args.sims,
