@@ -96,28 +96,46 @@ def search_count(c: EpisodeCarry):
     return jnp.maximum(c.count, 1)
 
 
+def choose_action(domain, cfg, belief, feature_on, key, out, params):
+    """The planner's action after search ``out`` (SearchOutput) from ``belief``: the
+    final root choice among the legal actions (of the belief's first particle), minus the
+    actions IRE switched off."""
+    legal = domain.legal_actions(belief[0], params)
+    if cfg.use_ire:
+        legal = legal & relevance.final_action_mask(domain, feature_on)
+    return final_action(domain, key, out.tree, legal)
+
+
+def observe(domain, cfg, knobs, params, belief, count, feature_on, out, action, obs,
+            k_bel_up, k_ire, enabled=True):
+    """The belief and the features after the real step (action, obs), from search
+    ``out`` (its depth-1 records for the tree update, its IRE table) and the belief it
+    searched (``count`` as given to the search). Returns (belief, count, table,
+    feature_on)."""
+    new_bel, new_count = belief_lib.update(domain, cfg, k_bel_up, belief, count, out,
+                                           action, obs, params, enabled=enabled)
+    table = out.table
+    if cfg.use_ire:
+        feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
+        new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
+    return new_bel, new_count, table, feature_on
+
+
 def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
               enabled=True) -> EpisodeCarry:
     """Everything after the search (SearchOutput ``out``): act, observe, update the
     belief and the features."""
     _, k_final, k_env, k_bel_up, k_fb, k_ire = keys
     t = c.t
-    legal = domain.legal_actions(c.belief[0], params)
-    if cfg.use_ire:
-        legal = legal & relevance.final_action_mask(domain, c.feature_on)
-    a_plan = final_action(domain, k_final, out.tree, legal)
+    a_plan = choose_action(domain, cfg, c.belief, c.feature_on, k_final, out, params)
     a_fb = relevance.rollout_action(domain, cfg, k_fb, c.state, params)
     a = jnp.where(c.fallback, a_fb, a_plan)
     s2, z, r, done = domain.step(k_env, c.state, a, params)
 
-    new_bel, new_count = belief_lib.update(
-        domain, cfg, k_bel_up, c.belief, search_count(c), out, a, z, params,
-        enabled=enabled & ~c.fallback & ~done)
+    new_bel, new_count, table, feature_on = observe(
+        domain, cfg, knobs, params, c.belief, search_count(c), c.feature_on, out, a, z,
+        k_bel_up, k_ire, enabled=enabled & ~c.fallback & ~done)
     empty = ~c.fallback & ~done & (new_count == 0)
-    table, feature_on = out.table, c.feature_on
-    if cfg.use_ire:
-        feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
-        new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
     keep_old = c.fallback          # the belief no longer matters in the fallback
     return EpisodeCarry(
         t=t + 1, done=done, state=s2,
