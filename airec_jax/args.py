@@ -71,9 +71,13 @@ def add_option_arg(p, name, **overrides):
 
 def add_domain_args(p):
     from airec_jax import registry
-    p.add_argument("--domain", required=True, help=", ".join(registry.domain_names()))
+    p.add_argument("--domain", required=True,
+                   help=", ".join(registry.domain_names()) + ", or your own as "
+                   "package.module:ClassName (imported from the current folder or "
+                   "sys.path; see docs/domains.md)")
     p.add_argument("--setting", default=None,
-                   help="e.g. low/medium/high for maintenance (default: the domain's)")
+                   help="e.g. low/medium/high for maintenance; a user domain's settings() "
+                   "names (default: the domain's)")
 
 
 def add_planner_args(p):

@@ -96,16 +96,20 @@ def parse_config(raw: dict, source: str = "config") -> dict:
             if k not in p:
                 err(f"{where}: missing key {k!r}")
         dom = p["domain"]
-        if dom not in domains:
-            err(f"{where}.domain: unknown domain {dom!r}; allowed: {', '.join(domains)}")
-        allowed_settings = registry.setting_names(dom)
+        if not (dom in domains or registry.is_user_ref(dom)):
+            err(f"{where}.domain: unknown domain {dom!r}; allowed: {', '.join(domains)} "
+                "or package.module:ClassName")
+        try:        # a user domain: imported and checked (check_domain) here
+            allowed_settings = registry.setting_names(dom)
+        except ValueError as e:
+            err(f"{where}.domain: {e}")
 
         def check_setting(s, where=where, dom=dom, allowed=allowed_settings):
             if s not in allowed:
                 err(f"{where}.settings: unknown setting {s!r} for domain {dom!r}; "
                     f"allowed: {', '.join(allowed)}")
 
-        settings = _list_of(p.get("settings", [registry.DEFAULT_SETTING[dom]]),
+        settings = _list_of(p.get("settings", [registry.default_setting(dom)]),
                             f"{where}.settings",
                             f"settings ({', '.join(allowed_settings)})", check_setting, err)
         planners = _list_of(p["planners"], f"{where}.planners",
