@@ -1,8 +1,10 @@
 """Run one cell (domain, setting, planner, budget) of E seeded episodes and summarise it.
 
-``run_cell`` is what ``airec run`` and the sweeps call. Its summary carries the statistics
-of DOMAINS.md C7 (standard error with the population variance) and the provenance
-(jax version, device, git commit).
+:func:`evaluate` plays the episodes and returns an :class:`Evaluation` (numpy arrays per
+episode); ``run_cell``, what ``airec run`` and the sweeps call, is ``evaluate(...)
+.summary()``, so the public API (:mod:`airec_jax.api`) and the command line share one
+code path. The summary carries the statistics of DOMAINS.md C7 (standard error with the
+population variance) and the provenance (jax version, device, git commit).
 """
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import dataclasses
 import os
 import subprocess
 import time
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +21,7 @@ import numpy as np
 from airec_jax import registry
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError
+from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError, check_int
 from airec_jax.stats import mean_se
 
 _CACHE_READY = False
@@ -29,6 +32,8 @@ def enable_compilation_cache(path: str | None = None) -> None:
     global _CACHE_READY
     if _CACHE_READY:
         return
+    from airec_jax import cpu_rng
+    cpu_rng.apply()                     # before the first planner compiles
     path = path or os.environ.get("AIREC_JAX_CACHE",
                                   os.path.join(os.path.expanduser("~"), ".cache", "airec_jax"))
     try:
@@ -77,13 +82,18 @@ def batched_params(dom, overrides, episodes):
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (episodes,)), params)
 
 
-def build(domain: str, setting: str | None, planner: str, sims: int, particles=None,
+def build(domain, setting: str | None, planner: str, sims: int, particles=None,
           **options):
-    """Resolve names to (spec, PlannerConfig, knobs); ConfigError on bad input."""
+    """Resolve names to (spec, PlannerConfig, knobs); ConfigError on bad input.
+
+    ``domain``: a registered name, ``"package.module:ClassName"`` or a Domain instance
+    (see :func:`airec_jax.registry.resolve`)."""
     try:
         spec = registry.get(domain, setting)
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    for name, value in (("planner", planner), ("sims", sims), ("particles", particles)):
+        OPTIONS[name].check(value)          # named as the caller wrote them
     for k in options:
         if k not in OPTION_NAMES:
             raise ConfigError(f"unknown planner option {k!r}; allowed: "
@@ -93,28 +103,108 @@ def build(domain: str, setting: str | None, planner: str, sims: int, particles=N
                         **options)
     if cfg.needs_relevance and not spec.domain.supports_relevance:
         raise ConfigError(f"planner {planner!r} needs PGS/IRE support, which domain "
-                          f"{domain!r} does not have; use --planner pomcp")
+                          f"{registry.display_name(domain)!r} does not have (its "
+                          "supports_relevance is False); use --planner pomcp")
     return spec, cfg, make_knobs(spec.domain, **knob_args)
 
 
-def run_cell(domain: str, setting: str | None = None,
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """The result of :func:`evaluate`: E seeded episodes of one configuration.
+
+    Per episode (numpy arrays, [E]): episode_returns (discounted, float64 from the
+    float32 run), episode_undiscounted_returns, episode_steps (int), terminal (bool),
+    belief_empty (bool: the belief emptied and the rollout policy played on). Traces
+    ([E, T], -1 / 0 after the end): actions, observations, rewards, activity.
+    ``summary()`` is the dict ``airec run --json`` writes."""
+    domain: str
+    setting: str
+    planner: str
+    sims: int
+    episodes: int
+    seed: int
+    first_episode: int
+    episode_returns: np.ndarray
+    episode_undiscounted_returns: np.ndarray
+    episode_steps: np.ndarray
+    terminal: np.ndarray
+    belief_empty: np.ndarray
+    actions: np.ndarray
+    observations: np.ndarray
+    rewards: np.ndarray
+    activity: np.ndarray
+    wall_seconds: float
+    compile_seconds: float
+    lanes_per_device: int
+    devices: int
+    config: Any
+    rollout_burst: int
+    knobs: dict
+    params: dict
+
+    def summary(self, traces: bool = False) -> dict:
+        """The ``airec run --json`` record (returns with standard errors, per-episode
+        lists, timings and provenance); ``traces=True`` adds the per-step traces."""
+        disc, undisc, steps = self.episode_returns, self.episode_undiscounted_returns, \
+            self.episode_steps
+        d_mean, d_se = mean_se(disc)
+        u_mean, u_se = mean_se(undisc)
+        total_sims = int(steps.sum()) * self.sims
+        wall = self.wall_seconds
+        summary = {
+            "domain": self.domain, "setting": self.setting,
+            "planner": self.planner, "sims": self.sims, "episodes": self.episodes,
+            "seed": self.seed, "first_episode": self.first_episode,
+            "discounted_return_mean": d_mean, "discounted_return_se": d_se,
+            "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+            "terminal_fraction": float(np.mean(self.terminal)),
+            "mean_steps": float(steps.mean()),
+            "belief_empty_episodes": int(np.sum(self.belief_empty)),
+            "episode_returns": [float(x) for x in disc],
+            "episode_undiscounted_returns": [float(x) for x in undisc],
+            "episode_steps": [int(x) for x in steps],
+            "wall_seconds": wall, "compile_seconds": self.compile_seconds,
+            "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
+            "lanes_per_device": self.lanes_per_device, "devices": self.devices,
+            "config": dataclasses.asdict(self.config), "rollout_burst": self.rollout_burst,
+            "knobs": dict(self.knobs), "params": dict(self.params),
+            "jax_version": jax.__version__, "device": device_name(),
+            "git_commit": git_commit(),
+        }
+        if traces:
+            summary["traces"] = {
+                "actions": self.actions.tolist(),
+                "observations": self.observations.tolist(),
+                "rewards": self.rewards.tolist(),
+                "activity": self.activity.tolist(),
+            }
+        return summary
+
+
+def evaluate(domain, setting: str | None = None,
              planner: str = OPTIONS["planner"].default, sims: int = OPTIONS["sims"].default,
              episodes: int = OPTIONS["episodes"].default, seed: int = OPTIONS["seed"].default,
-             particles=None,
-             first_episode: int = 0, return_traces: bool = False, lanes=None,
-             **options) -> dict:
-    """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict.
+             particles=None, first_episode: int = 0, lanes=None,
+             log: Optional[Callable[[str], None]] = None, **options) -> Evaluation:
+    """Play ``episodes`` seeded episodes (indices first_episode ..) in one batch.
 
-    ``lanes``: search lanes per device (default: chosen from the episode count); the
-    results do not depend on it."""
+    ``domain``: a registered name, ``"package.module:ClassName"`` or a Domain instance;
+    ``setting`` as in ``airec run``; ``options``: the planner options of the table in
+    :mod:`airec_jax.options` (``alpha=``, ``belief_update=``, ...). ``lanes``: search
+    lanes per device (the results do not depend on it). ``log``: called with one line
+    before compiling. ConfigError (a ValueError) naming the argument on bad input."""
     for name, value in (("episodes", episodes), ("seed", seed), ("lanes", lanes)):
         OPTIONS[name].check(value)
+    check_int("first_episode", first_episode, minimum=0)
+    setting_name = _setting_name(domain, setting)
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
     enable_compilation_cache()
     dom = spec.domain
     params = batched_params(dom, spec.params, episodes)
     keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
 
+    if log is not None:
+        log("compiling (first run of this configuration only)")
     t0 = time.perf_counter()
     compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes)
     compile_s = time.perf_counter() - t0
@@ -122,37 +212,41 @@ def run_cell(domain: str, setting: str | None = None,
     res = jax.block_until_ready(compiled(keys, params, knobs))
     wall = time.perf_counter() - t0
 
-    disc = np.asarray(res.discounted_return, np.float64)
-    undisc = np.asarray(res.undiscounted_return, np.float64)
-    steps = np.asarray(res.steps)
-    d_mean, d_se = mean_se(disc)
-    u_mean, u_se = mean_se(undisc)
-    total_sims = int(steps.sum()) * sims
-    summary = {
-        "domain": domain, "setting": setting or registry.DEFAULT_SETTING[domain],
-        "planner": planner, "sims": sims, "episodes": episodes, "seed": seed,
-        "first_episode": first_episode,
-        "discounted_return_mean": d_mean, "discounted_return_se": d_se,
-        "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
-        "terminal_fraction": float(np.mean(np.asarray(res.terminal))),
-        "mean_steps": float(steps.mean()),
-        "belief_empty_episodes": int(np.sum(np.asarray(res.belief_empty))),
-        "episode_returns": [float(x) for x in disc],
-        "episode_undiscounted_returns": [float(x) for x in undisc],
-        "episode_steps": [int(x) for x in steps],
-        "wall_seconds": wall, "compile_seconds": compile_s,
-        "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
-        "lanes_per_device": compiled.lanes, "devices": len(compiled.devices),
-        "config": dataclasses.asdict(cfg), "rollout_burst": cfg.burst(dom),
-        "knobs": {k: float(v) for k, v in knobs.items()},
-        "params": {k: float(v) for k, v in dom.make_params(**spec.params).items()},
-        "jax_version": jax.__version__, "device": device_name(), "git_commit": git_commit(),
-    }
-    if return_traces:
-        summary["traces"] = {
-            "actions": np.asarray(res.actions).tolist(),
-            "observations": np.asarray(res.observations).tolist(),
-            "rewards": np.asarray(res.rewards).tolist(),
-            "activity": np.asarray(res.activity).tolist(),
-        }
-    return summary
+    return Evaluation(
+        domain=registry.display_name(domain), setting=setting_name, planner=planner,
+        sims=sims, episodes=episodes, seed=seed, first_episode=first_episode,
+        episode_returns=np.asarray(res.discounted_return, np.float64),
+        episode_undiscounted_returns=np.asarray(res.undiscounted_return, np.float64),
+        episode_steps=np.asarray(res.steps),
+        terminal=np.asarray(res.terminal),
+        belief_empty=np.asarray(res.belief_empty).astype(bool),
+        actions=np.asarray(res.actions), observations=np.asarray(res.observations),
+        rewards=np.asarray(res.rewards), activity=np.asarray(res.activity),
+        wall_seconds=wall, compile_seconds=compile_s,
+        lanes_per_device=compiled.lanes, devices=len(compiled.devices),
+        config=cfg, rollout_burst=cfg.burst(dom),
+        knobs={k: float(v) for k, v in knobs.items()},
+        params={k: float(v) for k, v in dom.make_params(**spec.params).items()})
+
+
+def _setting_name(domain, setting):
+    try:
+        return registry.resolve(domain, setting)[0]
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def run_cell(domain, setting: str | None = None,
+             planner: str = OPTIONS["planner"].default, sims: int = OPTIONS["sims"].default,
+             episodes: int = OPTIONS["episodes"].default, seed: int = OPTIONS["seed"].default,
+             particles=None,
+             first_episode: int = 0, return_traces: bool = False, lanes=None,
+             log: Optional[Callable[[str], None]] = None, **options) -> dict:
+    """Play ``episodes`` episodes (indices first_episode ..) in one batch; summary dict:
+    ``evaluate(...).summary()``.
+
+    ``lanes``: search lanes per device (default: chosen from the episode count); the
+    results do not depend on it."""
+    return evaluate(domain, setting, planner, sims, episodes, seed, particles=particles,
+                    first_episode=first_episode, lanes=lanes, log=log,
+                    **options).summary(traces=return_traces)
