@@ -1,6 +1,30 @@
-"""airec-jax: a JAX-vectorised batch POMCP / RAGE planner for active intention recognition."""
-from airec_jax import cpu_rng as _cpu_rng
+"""airec-jax: a JAX-vectorised batch POMCP / RAGE planner for active intention recognition.
 
-_cpu_rng.apply()
+The public API (imported lazily, so ``import airec_jax`` stays cheap and imports no JAX):
 
+* :func:`get_domain` (a registered domain and setting, a :class:`DomainSpec`),
+* :class:`Planner` (``initial_belief`` / ``plan`` / ``update``, one real step at a time),
+* :func:`evaluate` (seeded episodes batched; what ``airec run`` runs),
+* :class:`Domain`, :func:`check_domain` (writing a domain: docs/domains.md),
+* :class:`ConfigError` (bad input: a ValueError naming the argument).
+"""
 __version__ = "0.1.0"
+
+_API = {
+    "get_domain": "airec_jax.api", "Planner": "airec_jax.api", "Belief": "airec_jax.api",
+    "Plan": "airec_jax.api", "evaluate": "airec_jax.api", "Evaluation": "airec_jax.api",
+    "Domain": "airec_jax.domain", "DomainSpec": "airec_jax.domain",
+    "check_domain": "airec_jax.domain", "DomainCheckError": "airec_jax.domain",
+    "ConfigError": "airec_jax.options",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name):
+    if name in _API:
+        import importlib
+        value = getattr(importlib.import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'airec_jax' has no attribute {name!r}")

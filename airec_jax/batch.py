@@ -73,6 +73,8 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
     """Compile the streaming runner for len(keys) episodes, sharded over ``devices``
     (default: all local devices; one device when there is one or the batch is a single
     episode). ``lanes`` is per device. Returns a :class:`CompiledBatch`."""
+    from airec_jax import cpu_rng
+    cpu_rng.apply()
     devices = tuple(jax.local_devices() if devices is None else devices)
     E = keys.shape[0]
     n = max(1, min(len(devices), E))
