@@ -5,7 +5,9 @@ The arguments and helpers shared by the subcommands live in :mod:`airec_jax.args
 """
 from __future__ import annotations
 
-from airec_jax import bench_cli, sweep_cli
+import sys
+
+from airec_jax import __version__, bench_cli, sweep_cli
 from airec_jax.args import (Parser, add_domain_args, add_planner_args, add_run_args, fail,
                             planner_options)
 from airec_jax.options import ConfigError
@@ -16,7 +18,7 @@ def cmd_run(args):
     try:
         res = run_cell(args.domain, args.setting, args.planner, args.sims, args.episodes,
                        args.seed, particles=args.particles, return_traces=args.traces,
-                       lanes=args.lanes, **planner_options(args))
+                       lanes=args.lanes, log=_note, **planner_options(args))
     except ConfigError as e:
         fail(str(e))
     print(f"{res['domain']}/{res['setting']} {res['planner']} sims={res['sims']} "
@@ -35,8 +37,15 @@ def cmd_run(args):
         print(f"  wrote {args.json}")
 
 
+def _note(msg):
+    """Progress notes go to stderr (stdout and --json stay the results)."""
+    sys.stderr.write(f"airec: {msg}\n")
+    sys.stderr.flush()
+
+
 def make_parser():
     parser = Parser(prog="airec", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"airec-jax {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=Parser)
     sub.required = True
 
