@@ -30,14 +30,19 @@ DODGE = 0.07          # octaves between our curves at the same budget
 
 
 # ---- data -------------------------------------------------------------------------------
+PACKAGED_PAPER_RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data",
+                                      "paper_results.json")
+
+
 def find_paper_results() -> Optional[str]:
-    """../shared/paper/paper_results.json from the repo root, then from the cwd."""
+    """../shared/paper/paper_results.json from the repo root, then from the cwd, then the
+    copy shipped with the package (airec_jax/data/paper_results.json)."""
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     for base in (repo, os.getcwd()):
         path = os.path.join(base, "..", "shared", "paper", "paper_results.json")
         if os.path.isfile(path):
             return os.path.normpath(path)
-    return None
+    return PACKAGED_PAPER_RESULTS if os.path.isfile(PACKAGED_PAPER_RESULTS) else None
 
 
 def load_paper(path: Optional[str]) -> Optional[dict]:

@@ -57,7 +57,8 @@ def add_commands(sub):
     q.add_argument("results", help="a sweep's results folder")
     q.add_argument("--paper", default=None,
                    help="the paper's paper_results.json (default: ../shared/paper/ "
-                        "from the repo root or the current folder)")
+                        "from the repo root or the current folder, else the copy the "
+                        "package ships)")
     q.add_argument("--no-paper", action="store_true", help="do not draw the paper's values")
     q.set_defaults(func=cmd_plot, _parser=q)
 
@@ -142,7 +143,8 @@ def cmd_plot(args):
         fail(f"--paper {args.paper!r} not found")
     if paper is None and not args.no_paper:
         print("paper_results.json not found (looked in ../shared/paper/ from the repo root "
-              "and the current folder); plotting without the paper's values")
+              "and the current folder, and in the package); plotting without the paper's "
+              "values")
     written = plots.make_all(args.results, paper)
     for path in written:
         print(f"wrote {path}")

@@ -149,3 +149,12 @@ def test_wrong_use_names_the_argument():
         planner.update(belief, 0, 5)
     with pytest.raises(ConfigError, match="plan is required: the tree belief update"):
         planner.update(belief, 0, 0)
+
+
+def test_paper_results_ship_with_the_package(repo_root):
+    import os
+    from airec_jax import plots
+    with open(plots.PACKAGED_PAPER_RESULTS) as f, \
+            open(os.path.join(repo_root, "tests", "data", "paper_results.json")) as g:
+        assert json.load(f) == json.load(g)
+    assert plots.find_paper_results() is not None
