@@ -1,0 +1,1 @@
+"""Example user domains (``examples.four_door_tiger:FourDoorTiger``); see docs/domains.md."""
