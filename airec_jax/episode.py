@@ -21,29 +21,22 @@ from airec_jax.tree import ROOT, q_values
 
 
 @chex.dataclass(frozen=True)
-class EpisodeResult:
-    """Per-episode outputs ([B] prefix when batched). T = domain.max_steps.
+class StepRecords:
+    """What each real step of an episode leaves behind ([T, ...]; [B] prefix when
+    batched). T = domain.max_steps, A = actions, V intention variables with at most K
+    values (:mod:`airec_jax.intentions`).
 
-    discounted_return, undiscounted_return: float32  real, unshaped rewards
-    steps: int32                real robot steps taken
-    terminal: bool              the episode reached a terminal state
-    belief_empty: int32         1 if the belief emptied and the fallback played on
     actions, observations: int32[T]  per step (-1 after the end)
     rewards: float32[T]         per step (0 after the end)
     activity: int32[T]          the true worker activity after each step (-1 after the end)
     root_visits: int32[T, A]    the search's visits of each root action (0 after the end)
     q_values: float32[T, A]     the root's mean value of each action (0 if untried)
-    belief_size: int32[T]       particles the search started from
+    belief_size: int32[T]       particles the search started from (0 in the fallback)
     reinvigorated: int32[T]     local-move particles added to the next belief
     intent_posterior: float32[T, V, K+1]  the next belief's histogram of each intention
-                                variable (airec_jax/intentions.py; 0 in the fallback)
+                                variable (0 once the belief has emptied)
     intent_truth: int32[T, V]   its true value after the step (-1: none / after the end)
     """
-    discounted_return: chex.Array
-    undiscounted_return: chex.Array
-    steps: chex.Array
-    terminal: chex.Array
-    belief_empty: chex.Array
     actions: chex.Array
     observations: chex.Array
     rewards: chex.Array
@@ -56,9 +49,20 @@ class EpisodeResult:
     intent_truth: chex.Array
 
 
-# Per-step records kept in the carry and returned unchanged in the EpisodeResult.
-STEP_RECORDS = ("actions", "observations", "rewards", "activity", "root_visits", "q_values",
-                "belief_size", "reinvigorated", "intent_posterior", "intent_truth")
+@chex.dataclass(frozen=True)
+class EpisodeResult(StepRecords):
+    """Per-episode outputs ([B] prefix when batched): the step records and
+
+    discounted_return, undiscounted_return: float32  real, unshaped rewards
+    steps: int32                real robot steps taken
+    terminal: bool              the episode reached a terminal state
+    belief_empty: int32         1 if the belief emptied and the fallback played on
+    """
+    discounted_return: chex.Array
+    undiscounted_return: chex.Array
+    steps: chex.Array
+    terminal: chex.Array
+    belief_empty: chex.Array
 
 
 @chex.dataclass(frozen=True)
@@ -70,7 +74,7 @@ class EpisodeCarry:
     fallback: bool  the belief emptied; the rollout policy plays on.
     table: IRE feature table; feature_on: bool[F] the features IRE keeps.
     disc_ret, undisc_ret, disc: float32  returns so far and gamma^t.
-    actions ... intent_truth: the per-step records (STEP_RECORDS), as in EpisodeResult.
+    records: StepRecords  the steps so far.
     """
     t: chex.Array
     done: chex.Array
@@ -83,37 +87,32 @@ class EpisodeCarry:
     disc_ret: chex.Array
     undisc_ret: chex.Array
     disc: chex.Array
-    actions: chex.Array
-    observations: chex.Array
-    rewards: chex.Array
-    activity: chex.Array
-    root_visits: chex.Array
-    q_values: chex.Array
-    belief_size: chex.Array
-    reinvigorated: chex.Array
-    intent_posterior: chex.Array
-    intent_truth: chex.Array
+    records: StepRecords
 
 
-def init_carry(domain, cfg, key, params):
-    """(the episode's carry before its first step, its step-key root)."""
-    T = domain.max_steps
-    k_true, k_bel, k_steps = jax.random.split(key, 3)
-    bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params)
-    F = max(domain.num_features, 1)
-    A, V = domain.num_actions, len(intentions.variables(domain))
-    K = intentions.num_values(domain)
-    return EpisodeCarry(
-        t=jnp.int32(0), done=jnp.bool_(False), state=domain.init_state(k_true, params),
-        belief=bel, count=count, fallback=jnp.bool_(False),
-        table=relevance.empty_table(domain), feature_on=jnp.ones((F,), bool),
-        disc_ret=jnp.float32(0.0), undisc_ret=jnp.float32(0.0), disc=jnp.float32(1.0),
+def empty_records(domain) -> StepRecords:
+    T, A = domain.max_steps, domain.num_actions
+    V, K = len(intentions.variables(domain)), intentions.num_values(domain)
+    return StepRecords(
         actions=jnp.full((T,), -1, jnp.int32), observations=jnp.full((T,), -1, jnp.int32),
         rewards=jnp.zeros((T,), jnp.float32), activity=jnp.full((T,), -1, jnp.int32),
         root_visits=jnp.zeros((T, A), jnp.int32), q_values=jnp.zeros((T, A), jnp.float32),
         belief_size=jnp.zeros((T,), jnp.int32), reinvigorated=jnp.zeros((T,), jnp.int32),
         intent_posterior=jnp.zeros((T, V, K + 1), jnp.float32),
-        intent_truth=jnp.full((T, V), -1, jnp.int32),
+        intent_truth=jnp.full((T, V), -1, jnp.int32))
+
+
+def init_carry(domain, cfg, key, params):
+    """(the episode's carry before its first step, its step-key root)."""
+    k_true, k_bel, k_steps = jax.random.split(key, 3)
+    bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params)
+    F = max(domain.num_features, 1)
+    return EpisodeCarry(
+        t=jnp.int32(0), done=jnp.bool_(False), state=domain.init_state(k_true, params),
+        belief=bel, count=count, fallback=jnp.bool_(False),
+        table=relevance.empty_table(domain), feature_on=jnp.ones((F,), bool),
+        disc_ret=jnp.float32(0.0), undisc_ret=jnp.float32(0.0), disc=jnp.float32(1.0),
+        records=empty_records(domain),
     ), k_steps
 
 
@@ -183,21 +182,22 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
         table=table, feature_on=feature_on,
         disc_ret=c.disc_ret + c.disc * r, undisc_ret=c.undisc_ret + r,
         disc=c.disc * domain.discount,
-        actions=c.actions.at[t].set(a), observations=c.observations.at[t].set(z),
-        rewards=c.rewards.at[t].set(r),
-        activity=c.activity.at[t].set(domain.worker_activity(s2)),
-        root_visits=c.root_visits.at[t].set(out.tree.child_visits[ROOT]),
-        q_values=c.q_values.at[t].set(q_values(out.tree, ROOT)),
-        belief_size=c.belief_size.at[t].set(jnp.where(c.fallback, 0, c.count)),
-        reinvigorated=c.reinvigorated.at[t].set(
-            jnp.where(keep_old, 0, new_count - kept).astype(jnp.int32)),
-        intent_posterior=c.intent_posterior.at[t].set(post),
-        intent_truth=c.intent_truth.at[t].set(true_int),
+        records=_record(c.records, t, actions=a, observations=z, rewards=r,
+                        activity=domain.worker_activity(s2),
+                        root_visits=out.tree.child_visits[ROOT],
+                        q_values=q_values(out.tree, ROOT),
+                        belief_size=jnp.where(c.fallback, 0, c.count),
+                        reinvigorated=jnp.where(keep_old, 0, new_count - kept),
+                        intent_posterior=post, intent_truth=true_int),
     )
+
+
+def _record(records: StepRecords, t, **row) -> StepRecords:
+    """``records`` with step t set to ``row`` (one value per field)."""
+    return records.replace(**{k: getattr(records, k).at[t].set(v) for k, v in row.items()})
 
 
 def result(c: EpisodeCarry) -> EpisodeResult:
     return EpisodeResult(
         discounted_return=c.disc_ret, undiscounted_return=c.undisc_ret, steps=c.t,
-        terminal=c.done, belief_empty=c.fallback.astype(jnp.int32),
-        **{f: getattr(c, f) for f in STEP_RECORDS})
+        terminal=c.done, belief_empty=c.fallback.astype(jnp.int32), **c.records)
