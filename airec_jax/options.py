@@ -26,7 +26,12 @@ from typing import Any, Optional
 PLANNERS = ("pomcp", "pgs", "rage")
 BELIEF_UPDATES = ("tree", "rejection")
 SHAPING_MODES = ("incremental", "exact")
-MAX_SIMS = 2 ** 26 - 1         # num_simulations + 1 tree nodes must stay below 2^26
+# The table's cap on sims, for every domain: num_simulations + 1 tree nodes stay below
+# 2^26. A domain's own cap can be lower: its child keys (node * A + a) * O + z are int32,
+# so (sims + 1) * A * O < 2^31 (airec_jax.preflight.max_simulations, checked before work).
+MAX_SIMS = 2 ** 26 - 1
+MAX_SEED = 2 ** 32 - 1         # PRNGKey(seed) keeps 32 bits: k and k + 2^32 would be one seed
+FLOAT32_MAX = 3.4028234663852886e38   # traced knobs are float32: larger becomes inf
 ROLES = ("grid", "run", "static", "traced")
 KINDS = ("choice", "int", "float", "flag")
 
@@ -132,6 +137,9 @@ class Option:
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(float(value)):
                 return f"{name} must be a finite number, got {value!r}"
+            if abs(float(value)) > FLOAT32_MAX:
+                return (f"{name} must be finite in float32 (|x| <= 3.4e38), "
+                        f"got {float(value)!r}")
             if self.interval and not _in_interval(float(value), self.interval):
                 where = "" if self.interval[0] in "<>" else "in "
                 return f"{name} must be {where}{self.interval}, got {float(value)}"
@@ -154,7 +162,9 @@ OPTIONS = _options(
     Option("planner", "choice", "pomcp", "pomcp (uniform rollouts, unshaped), pgs (PGS "
            "shaping + PGS rollouts) or rage (PGS + IRE)", "grid", choices=PLANNERS),
     Option("sims", "int", 1024, "simulations per real step (N); the tree holds N + 1 "
-           "nodes", "grid", field="num_simulations", maximum=MAX_SIMS),
+           "nodes; at most 2^26 - 1, and a domain's key space can cap it lower: "
+           "(sims + 1) * actions * observations < 2^31", "grid", field="num_simulations",
+           maximum=MAX_SIMS),
     Option("particles", "int", None, "belief size P; K = max(1, P // 16) transforms per "
            "step", "grid", field="num_particles", unset="= sims"),
     Option("belief_update", "choice", "tree", "tree (the particles stored in "
@@ -199,8 +209,8 @@ OPTIONS = _options(
            interval=">= 0", unset="the domain's reward range",
            domain_default="reward_range"),
     Option("episodes", "int", 100, "episodes played (indices 0 .. E-1)", "run"),
-    Option("seed", "int", 0, "seed: episode i uses fold_in(PRNGKey(seed), i)", "run",
-           minimum=0),
+    Option("seed", "int", 0, "seed in [0, 2^32): episode i uses fold_in(PRNGKey(seed), "
+           "i)", "run", minimum=0, maximum=MAX_SEED),
     Option("lanes", "int", None, "search lanes per device (results do not depend on "
            "it)", "run", unset="from the episode count"),
 )
