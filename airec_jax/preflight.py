@@ -115,3 +115,29 @@ def check_cell(domain, cfg, episodes: int, lanes: int, devices: int = 1,
             f"{what} needs about {used / GiB:.1f} GiB, {where} {have / GiB:.1f} GiB "
             f"available; lower --sims, --episodes or --lanes")
     return need
+
+
+def check_spec(spec, cfg, episodes: int, lanes=None, traces: bool = False,
+               what: str = "this cell") -> dict:
+    """:func:`check_cell` for a resolved cell (``runner.build``'s spec and config), with
+    the devices, platform and default lanes this process would use."""
+    import jax
+
+    from airec_jax import stream
+    platform = jax.default_backend()
+    devices = max(1, min(jax.local_device_count(), episodes))
+    per_dev = -(-episodes // devices)
+    lanes = stream.default_lanes(per_dev, platform) if lanes is None else lanes
+    num_params = len(spec.domain.make_params(**spec.params))
+    return check_cell(spec.domain, cfg, episodes, lanes, devices, platform, num_params,
+                      traces, what=what)
+
+
+def check_run(domain: str, setting, planner: str, sims: int, episodes: int,
+              particles=None, lanes=None, traces: bool = False, what: str = "this cell",
+              **options) -> dict:
+    """Resolve a run as ``run_cell`` will (ConfigError on bad input), then
+    :func:`check_spec` it: what ``airec run`` and ``airec bench`` call before any work."""
+    from airec_jax.runner import build
+    spec, cfg, _ = build(domain, setting, planner, sims, particles, **options)
+    return check_spec(spec, cfg, episodes, lanes, traces, what)

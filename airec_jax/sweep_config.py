@@ -25,11 +25,18 @@ def load_config(path: str) -> dict:
     import tomllib
     try:
         with open(path, "rb") as f:
-            raw = tomllib.load(f)
+            raw = tomllib.loads(f.read().decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file {path!r} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path!r} is a folder; give a TOML file") from None
+    except OSError as e:
+        raise ConfigError(f"config file {path!r}: cannot read it ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}); a config is a "
+                          f"TOML file") from None
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: invalid TOML: {e}") from None
+        raise ConfigError(f"{path}: invalid TOML: {' '.join(str(e).split())}") from None
     return parse_config(raw, source=path)
 
 
@@ -180,16 +187,20 @@ def config_cells(config: dict, source: str = "config") -> list:
 
 
 def validate_cells(cells: Iterable[Cell], source: str = "config") -> None:
-    """Resolve every cell's planner config and knobs without running anything."""
+    """Resolve every cell's planner config and knobs without running anything, and
+    preflight it (:mod:`airec_jax.preflight`: index limits and peak memory)."""
+    from airec_jax import preflight
     from airec_jax.runner import build
     seen = set()
     for c in cells:
-        key = (c.domain, c.setting, c.planner, c.sims, c.particles, c.options)
+        key = (c.domain, c.setting, c.planner, c.sims, c.particles, c.options, c.episodes)
         if key in seen:
             continue
         seen.add(key)
         try:
-            build(c.domain, c.setting, c.planner, c.sims, c.particles, **dict(c.options))
+            spec, cfg, _ = build(c.domain, c.setting, c.planner, c.sims, c.particles,
+                                 **dict(c.options))
+            preflight.check_spec(spec, cfg, c.episodes, what="the cell")
         except ConfigError as e:
             raise ConfigError(f"{source}: cell {c.name}: {e}") from None
         except TypeError as e:  # defensive: a wrongly typed option
