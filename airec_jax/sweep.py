@@ -8,9 +8,15 @@ live in :mod:`airec_jax.sweep_cells`; their public names are re-exported here, s
 ``sweep.X`` is the one entry point.
 
 Every finished cell is written atomically to ``OUT/cells/<name>.json``; a restarted sweep
-reuses a cell file only if it parses and its ``cell_hash`` matches, so killed, truncated,
-corrupt or stale (different config) cells are redone. After each cell
-``OUT/summary.csv`` is rebuilt from all cell files.
+reuses a cell file only if it parses and its identity (``cell``, ``cell_hash``: domain,
+setting, planner, sims, seed, particles, options, episodes) matches, so killed, truncated
+and corrupt cells are redone (said in one line each). Finished results are never lost: a
+cell asked for with more episodes than its file holds is extended (only the missing
+episodes are played, then merged: see :func:`sweep_cells.merge_parts`); a cell whose file
+was made for any other request (another seed, options, or fewer episodes) stops the sweep
+before any work with one line naming the cells and fields (:class:`CellConflict`), unless
+``force``: then each old file is kept aside as ``NAME.json.replaced-<time>`` and the cell
+is redone. After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 
 The executor is pluggable: ``run_sweep(cells, out, executor=f)`` where ``f(cell)``
 returns run_cell's summary dict; an executor object with an ``imap(cells)`` method that
@@ -29,10 +35,11 @@ import sys
 import time
 from typing import Callable, Optional
 
-from airec_jax.io import write_json_atomic
+from airec_jax.io import check_output_dir, write_json_atomic
 from airec_jax.options import ConfigError
 from airec_jax.sweep_cells import (CSV_COLUMNS, SCHEMA_VERSION, Cell, cell_path,  # noqa: F401
-                                   check_cell_file, collect, config_hash, order_cells,
+                                   check_cell_file, classify, collect, config_hash,
+                                   describe_differences, merge_parts, order_cells,
                                    read_cell_file, read_summary_csv, write_summary_csv)
 from airec_jax.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
                                     config_cells, load_config, parse_config, prepare,
@@ -130,30 +137,71 @@ def _fmt_seconds(s):
     return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
 
 
-def plan_sweep(cells: list, out: str, log: Callable = print):
-    """Split cells into finished (reused) and pending ones, saying what happens to each."""
-    done, pending = [], []
+class CellConflict(ConfigError):
+    """Finished cells made for another request; nothing was run (one line)."""
+
+    def __init__(self, out, conflicts):
+        self.conflicts = conflicts          # [(cell, {field: (finished, requested)})]
+        shown = "; ".join(f"{c.name} ({describe_differences(d)})" for c, d in conflicts[:4])
+        more = f"; and {len(conflicts) - 4} more" if len(conflicts) > 4 else ""
+        super().__init__(
+            f"{len(conflicts)} finished cell(s) in {out} were made for a different "
+            f"request: {shown}{more}; nothing was run: use a new --out, or --force to "
+            f"redo them (the old files are kept as NAME.json.replaced-<time>)")
+
+
+def plan_sweep(cells: list, out: str, log: Callable = print, force: bool = False):
+    """(done, pending, finished parts, conflicts): cells reused as they are, cells (or
+    parts, ``first_episode`` > 0) to run, {name: finished record} of the extended cells,
+    and the [(cell, differences)] of files made for another request. Raises
+    :class:`CellConflict` for those unless ``force``. Logs what happens to each cell."""
+    done, pending, partial, conflicts = [], [], {}, []
     for c in cells:
-        rec, status = check_cell_file(out, c)
-        if rec is not None:
+        status, rec, detail = classify(out, c)
+        if status == "done":
             done.append((c, rec))
+        elif status == "extend":
+            partial[c.name] = rec
+            pending.append(c.part(detail))
+        elif status == "differs":
+            conflicts.append((c, detail))
+            pending.append(c)
         else:
             pending.append(c)
-            if status != "missing":
-                log(f"redo {c.name}: cell file {status}; will recompute it")
+            if status == "corrupt":
+                log(f"redo {c.name}: cell file {detail}; will recompute it")
+    if conflicts and not force:
+        raise CellConflict(out, conflicts)
     if done:
         log(f"skip {len(done)} finished cell(s): " + ", ".join(c.name for c, _ in done))
-    return done, pending
+    for c in pending:
+        if c.first_episode:
+            log(f"extend {c.name}: {c.first_episode} episodes finished, playing "
+                f"{c.first_episode}..{c.episodes - 1}")
+    for c, d in conflicts:
+        log(f"replace {c.name} (--force): {describe_differences(d)}")
+    return done, pending, partial, conflicts
+
+
+def _set_aside(out: str, cells) -> None:
+    """--force: keep each conflicting cell file as NAME.json.replaced-<time>."""
+    stamp = datetime.datetime.now().strftime("%Y%m%dT%H%M%S")
+    for c in cells:
+        path = cell_path(out, c)
+        os.replace(path, f"{path}.replaced-{stamp}")
 
 
 def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = None,
               config: Optional[dict] = None, progress: bool = True,
-              log: Callable = print) -> dict:
+              log: Callable = print, force: bool = False) -> dict:
     """Run every cell not already finished in ``out``; returns {cell name: summary}.
 
     executor: ``f(cell) -> summary`` (default :func:`local_executor`), or an object with
     ``imap(cells)`` yielding ``(cell, summary)`` pairs as they finish. Cells that raise
     are reported and skipped; a :class:`SweepFailed` listing them is raised at the end.
+    A pending cell with ``first_episode`` > 0 is a part: its summary covers episodes
+    first_episode.. only and is merged with the finished record. ``force``: replace
+    cells made for another request (see the module docstring) instead of refusing.
     """
     from tqdm import tqdm
 
@@ -162,10 +210,12 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     command = shlex.join(sys.argv) if command is None else command
     chash = config_hash(config) if config is not None else None
     results, failed = {}, []
+    check_output_dir(out)
     with _sweep_lock(out):
         os.makedirs(os.path.join(out, "cells"), exist_ok=True)
         _remove_stale_temps(out)
-        done, pending = plan_sweep(cells, out, log)
+        done, pending, partial, conflicts = plan_sweep(cells, out, log, force)
+        _set_aside(out, [c for c, _ in conflicts])
         for c, rec in done:
             results[c.name] = rec
         path, prov = _provenance(out, command, config, cells)
@@ -197,6 +247,9 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                     bar.write(f"FAILED {cell.name}: {type(summary).__name__}: {summary}")
                     bar.update(1)
                     continue
+                part = summary
+                if cell.first_episode:
+                    summary = merge_parts(partial[cell.name], part)
                 rec = dict(summary)
                 rec["cell"] = cell.identity()
                 rec["cell_name"] = cell.name
@@ -209,8 +262,8 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                 write_json_atomic(cell_path(out, cell), rec)
                 write_summary_csv(out)
                 results[cell.name] = rec
-                eta.add(cell, rec)
-                episodes_done += cell.episodes
+                eta.add(cell, part)
+                episodes_done += cell.episodes - cell.first_episode
                 elapsed = time.perf_counter() - t_start
                 bar.write(f"done {cell.name}: discounted return "
                           f"{rec['discounted_return_mean']:.3f} +- "
@@ -231,7 +284,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
 
 
 def run_config(config, out: Optional[str] = None, executor=None, progress: bool = True,
-               **overrides) -> dict:
+               force: bool = False, **overrides) -> dict:
     """Programmatic ``airec sweep``: validate ``config`` (path or dict, e.g.
     ``presets.get("quick")``), then :func:`run_sweep` into ``out`` (default: its ``out``)."""
     from airec_jax.runner import enable_compilation_cache
@@ -241,7 +294,8 @@ def run_config(config, out: Optional[str] = None, executor=None, progress: bool 
     if not out:
         raise ConfigError("no results folder: pass out=... or set 'out' in the config")
     cfg = dict(cfg, out=out)
-    return run_sweep(cells, out, executor=executor, config=cfg, progress=progress)
+    return run_sweep(cells, out, executor=executor, config=cfg, progress=progress,
+                     force=force)
 
 
 def _sequential(executor, cells):

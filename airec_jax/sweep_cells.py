@@ -3,7 +3,13 @@
 A :class:`Cell` is one point of a sweep's grid (domain, setting, planner, sims) with the
 episodes, seed, particles and options it is played with; its ``hash`` (of
 :meth:`Cell.identity`) is what a restarted sweep compares with a cell file before reusing
-it. Every finished cell is one JSON file, ``OUT/cells/<domain>-<setting>-<planner>-
+it: a file whose identity differs from the request is never overwritten silently
+(:func:`classify`: ``done``, ``extend`` when only more episodes are asked for, else
+``differs`` with the differing fields). Episode i depends only on (seed, i), so a cell
+is extended by playing episodes have..want-1 only and merging (:func:`merge_parts`: the
+per-episode arrays concatenated, every statistic recomputed from them, so the merged cell
+equals a fresh one; wall and compile seconds are summed and each part is listed in
+``parts``). Every finished cell is one JSON file, ``OUT/cells/<domain>-<setting>-<planner>-
 <sims>.json`` (:func:`cell_path`, :func:`read_cell_file`, :func:`check_cell_file`), and
 ``OUT/summary.csv`` is rebuilt from all of them (:func:`write_summary_csv`).
 """
@@ -19,6 +25,7 @@ import os
 from typing import Iterable, Optional
 
 from airec_jax.io import write_text_atomic
+from airec_jax.stats import mean_se
 
 CSV_COLUMNS = (
     "domain", "setting", "planner", "sims", "episodes", "seed",
@@ -33,7 +40,11 @@ SCHEMA_VERSION = 1
 
 @dataclasses.dataclass(frozen=True)
 class Cell:
-    """One point of the grid: ``episodes`` episodes (indices 0..) from ``seed``."""
+    """One point of the grid: ``episodes`` episodes (indices 0..) from ``seed``.
+
+    ``first_episode`` > 0 marks a part: episodes first_episode .. episodes-1 are still to
+    play (the others are finished); it is not part of the identity, which is always that
+    of the whole cell."""
     domain: str
     setting: str
     planner: str
@@ -42,6 +53,7 @@ class Cell:
     seed: int = 0
     particles: Optional[int] = None
     options: tuple = ()           # sorted (name, value) pairs passed to run_cell
+    first_episode: int = 0
 
     @property
     def name(self) -> str:
@@ -60,12 +72,19 @@ class Cell:
     @property
     def work(self) -> int:
         """Cost proxy for ordering and the ETA: simulations per step times episodes."""
-        return self.sims * self.episodes
+        return self.sims * (self.episodes - self.first_episode)
+
+    def part(self, first_episode: int) -> "Cell":
+        """The rest of this cell once episodes 0 .. first_episode-1 are finished."""
+        return dataclasses.replace(self, first_episode=first_episode)
 
     def run_kwargs(self) -> dict:
-        return dict(domain=self.domain, setting=self.setting, planner=self.planner,
-                    sims=self.sims, episodes=self.episodes, seed=self.seed,
-                    particles=self.particles, **dict(self.options))
+        kw = dict(domain=self.domain, setting=self.setting, planner=self.planner,
+                  sims=self.sims, episodes=self.episodes - self.first_episode,
+                  seed=self.seed, particles=self.particles, **dict(self.options))
+        if self.first_episode:
+            kw["first_episode"] = self.first_episode
+        return kw
 
 
 def _hash(obj) -> str:
@@ -98,17 +117,21 @@ def cell_path(out: str, cell: Cell) -> str:
 def read_cell_file(path: str):
     """(record, problem): the parsed record, or None and why it cannot be used."""
     try:
-        with open(path, "r") as f:
-            text = f.read()
+        with open(path, "rb") as f:
+            data = f.read()
     except FileNotFoundError:
         return None, "missing"
     except OSError as e:
         return None, f"unreadable ({e.strerror})"
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        return None, "corrupt (not UTF-8)"
     if not text.strip():
         return None, "empty"
     try:
         rec = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    except (json.JSONDecodeError, RecursionError):
         return None, "truncated or corrupt JSON"
     if not isinstance(rec, dict):
         return None, "not a JSON object"
@@ -118,18 +141,114 @@ def read_cell_file(path: str):
     return rec, None
 
 
-def check_cell_file(out: str, cell: Cell):
-    """(record or None, status): 'done', 'missing', or why the file must be redone."""
+EPISODE_ARRAYS = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
+
+
+def cell_differences(rec: dict, cell: Cell) -> dict:
+    """{field: (finished value, requested value)} where a finished record's identity
+    differs from ``cell``'s (empty: the same cell)."""
+    have = rec.get("cell") if isinstance(rec.get("cell"), dict) else {}
+    want = cell.identity()
+    diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+    diff.update({k: (have[k], None) for k in have if k not in want})
+    if not diff and rec.get("cell_hash") != cell.hash:
+        diff["cell_hash"] = (rec.get("cell_hash"), cell.hash)
+    return diff
+
+
+def _extendable(rec: dict, diff: dict) -> bool:
+    if set(diff) != {"episodes"}:
+        return False
+    have, want = diff["episodes"]
+    return isinstance(have, int) and 0 < have < want and all(
+        isinstance(rec.get(k), list) and len(rec[k]) == have for k in EPISODE_ARRAYS)
+
+
+def classify(out: str, cell: Cell):
+    """(status, record, detail) of ``cell``'s file in ``out``:
+
+    * ``missing``; ``corrupt`` (detail: why; it is redone);
+    * ``done``: the same identity, reused;
+    * ``extend``: the same cell with fewer episodes (detail: how many are finished); only
+      the missing episodes are played and merged;
+    * ``differs``: anything else, including fewer episodes than are finished (detail:
+      {field: (finished, requested)}); never overwritten without ``--force``.
+    """
     rec, problem = read_cell_file(cell_path(out, cell))
     if rec is None:
-        return None, problem
-    if rec.get("cell_hash") != cell.hash or rec.get("cell") != cell.identity():
-        return None, "made with a different config"
-    return rec, "done"
+        return ("missing" if problem == "missing" else "corrupt"), None, problem
+    diff = cell_differences(rec, cell)
+    if not diff:
+        return "done", rec, None
+    if _extendable(rec, diff):
+        return "extend", rec, diff["episodes"][0]
+    return "differs", rec, diff
 
 
-def collect(out: str) -> list:
-    """All usable cell records under OUT/cells, sorted by domain, setting, planner, sims."""
+def describe_differences(diff: dict) -> str:
+    return ", ".join(f"{k} {json.dumps(a)} -> {json.dumps(b)}" for k, (a, b) in diff.items())
+
+
+def check_cell_file(out: str, cell: Cell):
+    """(record or None, status): 'done' (record given), 'missing', or a phrase saying why
+    the file is not reused as it is (corrupt, extendable, or made for another request)."""
+    status, rec, detail = classify(out, cell)
+    if status == "done":
+        return rec, "done"
+    if status == "missing":
+        return None, "missing"
+    if status == "corrupt":
+        return None, detail
+    if status == "extend":
+        return None, f"extend {detail} -> {cell.episodes} episodes"
+    return None, f"differs: {describe_differences(detail)}"
+
+
+def merge_parts(rec: dict, summary: dict) -> dict:
+    """A finished record of episodes 0..n-1 plus run_cell's summary of episodes n..m-1:
+    the record of episodes 0..m-1, equal to a fresh one in every per-episode array and
+    statistic (recomputed from the merged arrays). wall_seconds and compile_seconds are
+    the sums over the parts; ``parts`` lists each part's episodes, seconds and commit."""
+    n, m = rec["episodes"], summary["episodes"]
+    if summary.get("first_episode") != n:
+        raise ValueError(f"part starts at episode {summary.get('first_episode')}, "
+                         f"expected {n}")
+    merged = dict(summary)
+    for k in EPISODE_ARRAYS:
+        merged[k] = list(rec[k]) + list(summary[k])
+    total = n + m
+    disc = merged["episode_returns"]
+    merged["episodes"], merged["first_episode"] = total, 0
+    merged["discounted_return_mean"], merged["discounted_return_se"] = mean_se(disc)
+    (merged["undiscounted_return_mean"],
+     merged["undiscounted_return_se"]) = mean_se(merged["episode_undiscounted_returns"])
+    import numpy as np
+    steps = np.asarray(merged["episode_steps"])
+    merged["mean_steps"] = float(steps.mean())
+    terminal = round(rec["terminal_fraction"] * n) + round(summary["terminal_fraction"] * m)
+    merged["terminal_fraction"] = float(np.mean(np.arange(total) < terminal))
+    merged["belief_empty_episodes"] = int(rec["belief_empty_episodes"]) + \
+        int(summary["belief_empty_episodes"])
+    merged["wall_seconds"] = float(rec["wall_seconds"]) + float(summary["wall_seconds"])
+    merged["compile_seconds"] = float(rec["compile_seconds"]) + \
+        float(summary["compile_seconds"])
+    total_sims = int(steps.sum()) * int(summary["sims"])
+    merged["sims_per_second"] = total_sims / merged["wall_seconds"] \
+        if merged["wall_seconds"] > 0 else float("nan")
+    parts = rec.get("parts") or [_part_info(rec, 0)]
+    merged["parts"] = parts + [_part_info(summary, n)]
+    return merged
+
+
+def _part_info(r: dict, first: int) -> dict:
+    return {"first_episode": first, "episodes": r["episodes"], "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
+            "git_commit": r.get("git_commit"), "device": r.get("device"),
+            "finished_at": r.get("finished_at")}
+
+
+def collect(out: str, skipped: Optional[list] = None) -> list:
+    """All usable cell records under OUT/cells, sorted by domain, setting, planner, sims.
+    ``skipped``: a list that receives (file name, why) for every file left out."""
     recs = []
     for path in glob.glob(os.path.join(out, "cells", "*.json")):
         if os.path.basename(path).startswith("."):
@@ -137,6 +256,8 @@ def collect(out: str) -> list:
         rec, problem = read_cell_file(path)
         if rec is not None:
             recs.append(rec)
+        elif skipped is not None:
+            skipped.append((os.path.basename(path), problem))
     recs.sort(key=lambda r: (r["domain"], r["setting"], r["planner"], r["sims"]))
     return recs
 

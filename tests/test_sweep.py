@@ -283,16 +283,27 @@ def test_pluggable_executors_and_stale_cells(tmp_path, capsys):
     assert ex.seen == ["tiger-default-pomcp-16"]                    # only the missing one
     assert res["tiger-default-pomcp-16"]["discounted_return_mean"] == 2.0
 
-    # a different episode count makes every cell stale: all redone, and said so
+    # another request (these fake cells have no per-episode arrays, so 3 -> 4 episodes
+    # cannot be an extension) is refused before any work, every cell file untouched ...
     cfg2 = sweep.cap_config(cfg, episodes=4)
     cells2 = sweep.config_cells(cfg2)
-    capsys.readouterr()
+    before = snapshot(out)
     ex2 = Imap()
-    sweep.run_sweep(cells2, out, executor=ex2, config=cfg2, progress=False)
+    with pytest.raises(sweep.CellConflict, match=r"3 finished cell\(s\).*episodes 3 -> 4"):
+        sweep.run_sweep(cells2, out, executor=ex2, config=cfg2, progress=False)
+    assert ex2.seen == [] and snapshot(out) == before
+    # ... and with force, redone, each old file kept aside
+    capsys.readouterr()
+    sweep.run_sweep(cells2, out, executor=ex2, config=cfg2, progress=False, force=True)
     assert sorted(ex2.seen) == sorted(c.name for c in cells2)
-    assert capsys.readouterr().out.count("made with a different config") == 3
+    assert capsys.readouterr().out.count("replace tiger-default-pomcp-") == 3
     rows = sweep.read_summary_csv(os.path.join(out, "summary.csv"))
     assert [r["episodes"] for r in rows] == [4, 4, 4]
+    kept = sorted(f for f in os.listdir(os.path.join(out, "cells")) if ".replaced-" in f)
+    assert len(kept) == 3
+    for f in kept:
+        name = f.split(".json.replaced-")[0]
+        assert before[name][1] == open(os.path.join(out, "cells", f), "rb").read()
 
 
 def test_second_sweep_on_same_folder_is_refused(tmp_path):
