@@ -36,6 +36,12 @@ def cmd_bench(args):
             raise ConfigError("--particles is not supported by bench")
         if args.mode not in MODES:
             raise ConfigError(f"mode must be one of {', '.join(MODES)}; got {args.mode!r}")
+        if args.json:
+            from airec_jax.io import check_output_file
+            check_output_file(args.json, "--json")
+        from airec_jax import preflight
+        preflight.check_run(args.domain, args.setting, args.planner, args.sims,
+                            args.episodes, None, args.lanes, **opts)
         from airec_jax.bench import bench_episodes, bench_search
         if args.mode == "episodes":
             res = bench_episodes(args.domain, args.setting, args.planner, args.sims,
@@ -48,5 +54,8 @@ def cmd_bench(args):
         fail(str(e))
     print(json.dumps(res, indent=1))
     if args.json:
-        from airec_jax.io import write_json_atomic
-        write_json_atomic(args.json, res)
+        from airec_jax.io import OutputError, write_json_atomic
+        try:
+            write_json_atomic(args.json, res)
+        except OutputError as e:
+            fail(str(e), code=1)

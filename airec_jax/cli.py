@@ -12,8 +12,15 @@ from airec_jax.options import ConfigError
 
 
 def cmd_run(args):
+    from airec_jax import preflight
+    from airec_jax.io import OutputError, check_output_file
     from airec_jax.runner import run_cell
     try:
+        if args.json:
+            check_output_file(args.json, "--json")
+        preflight.check_run(args.domain, args.setting, args.planner, args.sims,
+                            args.episodes, args.particles, args.lanes, args.traces,
+                            **planner_options(args))
         res = run_cell(args.domain, args.setting, args.planner, args.sims, args.episodes,
                        args.seed, particles=args.particles, return_traces=args.traces,
                        lanes=args.lanes, **planner_options(args))
@@ -31,7 +38,10 @@ def cmd_run(args):
           f"{res['compile_seconds']:.1f} s compile, {res['device']}")
     if args.json:
         from airec_jax.io import write_json_atomic
-        write_json_atomic(args.json, res)
+        try:
+            write_json_atomic(args.json, res)
+        except OutputError as e:
+            fail(str(e), code=1)
         print(f"  wrote {args.json}")
 
 
@@ -53,7 +63,43 @@ def make_parser():
     return parser
 
 
+class _QuietWhenClosed:
+    """stdout that stops printing, instead of killing the command, once its reader has
+    gone (``airec sweep ... | head -3``): the work goes on and its files are written."""
+
+    def __init__(self, stream):
+        self._stream, self._closed = stream, False
+
+    def _guard(self, fn, *a):
+        if self._closed:
+            return None
+        try:
+            return fn(*a)
+        except (BrokenPipeError, ValueError):
+            self._closed = True
+            try:                    # let the interpreter's last flush find a sink
+                import os
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+            except (OSError, ValueError):
+                pass
+            return None
+
+    def write(self, text):
+        self._guard(self._stream.write, text)
+        return len(text)
+
+    def flush(self):
+        self._guard(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None):
+    import sys
+    if not isinstance(sys.stdout, _QuietWhenClosed) and sys.stdout is not None:
+        sys.stdout = _QuietWhenClosed(sys.stdout)
     from airec_jax.runner import use_all_cpu_cores
     try:
         use_all_cpu_cores()

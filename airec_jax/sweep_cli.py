@@ -35,12 +35,17 @@ def add_commands(sub):
                    help="drop budgets above N (for quick: both problems go up to N)")
     p.add_argument("--episodes", type=positive_int("episodes"), default=None,
                    help="episodes per cell (overrides the config)")
-    p.add_argument("--seed", type=int_arg("seed", OPTIONS["seed"].minimum), default=None,
+    p.add_argument("--seed", type=int_arg("seed", OPTIONS["seed"].minimum, OPTIONS["seed"].maximum), default=None,
                    help="seed shared by all cells (overrides the config; default 0)")
     p.add_argument("--pgs", default=None, action=argparse.BooleanOptionalAction,
                    help="presets: add (or drop) PGS as an extra planner")
     p.add_argument("--dry-run", action="store_true",
-                   help="validate and list the cells and their state; run nothing")
+                   help="validate and preflight every cell, list the cells and their "
+                        "state; run nothing")
+    p.add_argument("--force", action="store_true",
+                   help="redo finished cells made for a different request (another "
+                        "seed, options or fewer episodes) instead of refusing; each old "
+                        "file is kept as NAME.json.replaced-<time>")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--executor", default="local",
                    help=f"where cells run: {', '.join(EXECUTORS)} (default local: one "
@@ -105,25 +110,39 @@ def resolve(args):
 
 
 def cmd_sweep(args):
+    from airec_jax.io import OutputError, check_output_dir
     from airec_jax.runner import enable_compilation_cache
     enable_compilation_cache()          # before anything touches jax
     try:
-        cells, config, out, source = resolve(args)
+        cells, config, out, source = resolve(args)      # validated and preflighted
+        check_output_dir(out)
         executor = make_executor(args, create=not args.dry_run)
     except ConfigError as e:
         fail(str(e))
     from airec_jax import sweep
     if args.dry_run:
+        conflicts = []
         for c in cells:
-            _, status = sweep.check_cell_file(out, c)
-            print(f"{c.name:40s} episodes={c.episodes} seed={c.seed}  {status}")
+            status, _, detail = sweep.classify(out, c)
+            if status == "differs":
+                conflicts.append((c, detail))
+            _, text = sweep.check_cell_file(out, c)
+            if status == "corrupt":
+                text = f"{text}: will redo it"
+            elif status == "differs":
+                text += " (replaced with --force)" if args.force else " (refused)"
+            print(f"{c.name:40s} episodes={c.episodes} seed={c.seed}  {text}")
         print(f"{len(cells)} cell(s) -> {out}")
+        if conflicts and not args.force:
+            fail(str(sweep.CellConflict(out, conflicts)))
         return 0
     try:
         sweep.run_sweep(cells, out, executor=executor, config=config,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, force=args.force)
     except ConfigError as e:
         fail(str(e))
+    except OutputError as e:
+        fail(str(e), code=1)
     except sweep.SweepFailed as e:
         fail(str(e), code=1)
     except KeyboardInterrupt:
@@ -133,17 +152,60 @@ def cmd_sweep(args):
     return 0
 
 
+def _check_paper(path):
+    """--paper must be a JSON object; one line, exit 2 otherwise."""
+    import json
+    try:
+        with open(path, "rb") as f:
+            data = json.loads(f.read().decode("utf-8"))
+    except IsADirectoryError:
+        fail(f"--paper {path!r} is a folder; give paper_results.json")
+    except OSError as e:
+        fail(f"--paper {path!r}: cannot read it ({e.strerror})")
+    except (UnicodeDecodeError, ValueError) as e:
+        fail(f"--paper {path!r} is not valid JSON: {' '.join(str(e).split())}")
+    if not isinstance(data, dict):
+        fail(f"--paper {path!r} is not a JSON object")
+
+
+def plot_warnings(results) -> list:
+    """One line per cell file plot leaves out, and where the cells mix episode counts or
+    seeds (their points are then not alike)."""
+    from airec_jax import sweep
+    skipped = []
+    recs = sweep.collect(results, skipped)
+    lines = [f"warning: skipped cell file {name}: {why}" for name, why in sorted(skipped)]
+    for key in ("episodes", "seed"):
+        values = sorted({r.get(key) for r in recs}, key=str)
+        if len(values) > 1:
+            lines.append(f"warning: the cells mix {key} ({', '.join(map(str, values))}); "
+                         f"their points are not alike")
+    return lines
+
+
 def cmd_plot(args):
     from airec_jax import plots
+    from airec_jax.io import OutputError, check_output_dir
     if not os.path.isdir(args.results):
         fail(f"results folder {args.results!r} not found")
     paper = None if args.no_paper else (args.paper or plots.find_paper_results())
-    if args.paper and not os.path.isfile(args.paper):
-        fail(f"--paper {args.paper!r} not found")
+    if args.paper and not args.no_paper:
+        if not os.path.exists(args.paper):
+            fail(f"--paper {args.paper!r} not found")
+        _check_paper(args.paper)
+    try:
+        check_output_dir(args.results, "plot folder")
+    except ConfigError as e:
+        fail(str(e))
     if paper is None and not args.no_paper:
         print("paper_results.json not found (looked in ../shared/paper/ from the repo root "
               "and the current folder); plotting without the paper's values")
-    written = plots.make_all(args.results, paper)
+    for line in plot_warnings(args.results):
+        sys.stderr.write(line + "\n")
+    try:
+        written = plots.make_all(args.results, paper)
+    except OutputError as e:
+        fail(str(e), code=1)
     for path in written:
         print(f"wrote {path}")
     return 0
