@@ -12,8 +12,13 @@ installed (or pass ``runtime_env``).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
+import subprocess
+import sys
+import threading
 import warnings
 from typing import Iterable, Optional
 
@@ -41,10 +46,79 @@ def run_cell_task(run_kwargs: dict, cpu_devices: int) -> dict:
         flags = _DEVICE_FLAG.sub("", os.environ.get("XLA_FLAGS", "")).strip()
         os.environ["XLA_FLAGS"] = flags
         os.environ["AIREC_CPU_DEVICES"] = str(cpu_devices)
+    # A terminal's Ctrl-C reaches the whole process group; the driver stops the tasks
+    # itself (cancel, shutdown), so a worker must not die of it first.
+    with contextlib.suppress(ValueError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     from airec_jax import runner
     runner.use_all_cpu_cores()          # no-op once this worker's backends have started
     runner.enable_compilation_cache()
     return runner.run_cell(**run_kwargs)
+
+
+_WATCHDOG_SRC = r'''
+import os
+import signal
+
+
+def _ray_descendants(root: int) -> dict:
+    """{pid: start time} of the Ray processes below ``root`` (from /proc; Linux)."""
+    children = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as f:
+                fields = f.read().rsplit(b")", 1)[1].split()
+            children.setdefault(int(fields[1]), []).append((int(entry), int(fields[19])))
+        except (OSError, IndexError, ValueError):
+            continue
+    found, todo = {}, [root]
+    while todo:
+        for pid, start in children.get(todo.pop(), ()):
+            todo.append(pid)
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    cmd = f.read()
+            except OSError:
+                continue
+            if b"ray" in cmd:
+                found[pid] = start
+    return found
+
+
+def _reap(pids: dict) -> None:
+    """SIGKILL each recorded process still alive with the same start time."""
+    for pid, start in pids.items():
+        try:
+            with open(f"/proc/{pid}/stat", "rb") as f:
+                if int(f.read().rsplit(b")", 1)[1].split()[19]) != start:
+                    continue
+            os.kill(pid, signal.SIGKILL)
+        except (OSError, IndexError, ValueError):
+            continue
+
+
+def _watchdog(parent: int) -> None:
+    """A process of its own session that keeps the list of the sweep's local Ray
+    processes and kills them once the sweep's process is gone (even by SIGKILL: Ray's
+    own fate sharing stops the raylet and GCS but leaves their agents behind) or closes
+    its stdin (the sweep is over)."""
+    import select
+    import sys
+    seen, me = {}, os.getpid()
+    while os.getppid() == parent:
+        seen.update(_ray_descendants(parent))
+        seen.pop(me, None)                  # its own command line names ray_executor
+        ready, _, _ = select.select([sys.stdin], [], [], 1.0)
+        if ready and not sys.stdin.buffer.read1(64):
+            break
+    time.sleep(1.0)          # let a normal ray.shutdown finish first
+    _reap(seen)
+'''
+# Standalone source (run with ``python -c``, no airec_jax import: the package imports jax,
+# which takes seconds); the same functions are defined here for the executor's use.
+exec(_WATCHDOG_SRC)
 
 
 class RayExecutor:
@@ -94,7 +168,28 @@ class RayExecutor:
                 else f"Ray at {self.address!r}"
             msg = " ".join(str(e).split()) or type(e).__name__
             raise ConfigError(f"cannot start or reach {where}: {msg}") from None
+        self._start_watchdog()
         return True
+
+    def _start_watchdog(self):
+        """For a local instance: no Ray process may outlive the sweep (see _watchdog)."""
+        self._watch = None
+        if self.address is not None or not os.path.isdir("/proc"):
+            return
+        code = f"{_WATCHDOG_SRC}\n_watchdog({os.getpid()})"
+        try:
+            self._watch = subprocess.Popen([sys.executable, "-c", code],
+                                           stdin=subprocess.PIPE, start_new_session=True)
+        except OSError:
+            self._watch = None
+
+    def _stop_watchdog(self):
+        watch = getattr(self, "_watch", None)
+        if watch is not None:
+            with contextlib.suppress(OSError):
+                watch.stdin.close()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                watch.wait(timeout=10)
 
     @staticmethod
     def _unwrap(err: BaseException) -> BaseException:
@@ -102,13 +197,41 @@ class RayExecutor:
         cause = getattr(err, "cause", None)
         return cause if isinstance(cause, Exception) else err
 
+    @contextlib.contextmanager
+    def _interrupts(self):
+        """While tasks run, SIGINT and SIGTERM only set a flag, which the wait loop turns
+        into KeyboardInterrupt between two Ray calls (a KeyboardInterrupt inside Ray's
+        own calls could crash it); a second SIGINT interrupts at once."""
+        self._stop = False
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum, frame):
+            if self._stop and signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            self._stop = True
+
+        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
     def imap(self, cells: Iterable) -> Iterable:
         """Submit every cell, then yield ``(cell, summary)`` as each task finishes; a task
-        that raised yields its exception instead of a summary."""
+        that raised yields its exception instead of a summary. Ctrl-C (or SIGTERM) stops
+        the tasks and, for a local instance this executor started, Ray itself, then
+        raises KeyboardInterrupt (the sweep's one-line message and resume)."""
         ray = self.ray
         cells = list(cells)
         opened = self._connect()
         refs = {}
+        with self._interrupts():
+            yield from self._run(ray, cells, refs, opened)
+
+    def _run(self, ray, cells, refs, opened):
         try:
             task = ray.remote(run_cell_task).options(
                 num_cpus=self.num_cpus_per_task, max_retries=0)
@@ -116,7 +239,9 @@ class RayExecutor:
             for c in cells:
                 refs[task.remote(c.run_kwargs(), devices)] = c
             while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1)
+                if self._stop:
+                    raise KeyboardInterrupt
+                ready, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
                 for ref in ready:
                     cell = refs.pop(ref)
                     try:
@@ -133,4 +258,7 @@ class RayExecutor:
                 except Exception:  # noqa: BLE001
                     pass
             if opened:
-                ray.shutdown()
+                try:
+                    ray.shutdown()
+                finally:
+                    self._stop_watchdog()
