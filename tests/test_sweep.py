@@ -361,3 +361,73 @@ def test_verify_cells_script_reproduces_and_flags_changes(tmp_path):
     broken.write_text("{")
     err = subprocess.run(script + [str(broken)], capture_output=True, text=True, timeout=300)
     assert err.returncode == 2 and "corrupt JSON" in err.stderr
+
+
+# ---- issue #13: finished results are never lost, bad input never reaches the work --------
+def test_more_episodes_extend_a_cell_exactly_and_differing_requests_are_refused(
+        killed_and_resumed, tmp_path):
+    """4 episodes, then 8: only episodes 4..7 run, and the merged cell equals the fresh
+    8-episode cell of the fixture. Fewer episodes or another seed change no byte."""
+    config = tmp_path / "t8.toml"
+    config.write_text(TIGER_TOML.replace(f"sims = {TIGER_SIMS}", "sims = [8]"))
+    out = tmp_path / "out"
+    name = "tiger-default-pomcp-8"
+    first = run_sweep_proc(config, out, "--episodes", "4")
+    assert first.returncode == 0, first.stderr
+    second = run_sweep_proc(config, out)                          # the config's 8 episodes
+    assert second.returncode == 0, second.stderr
+    assert f"extend {name}: 4 episodes finished, playing 4..7" in second.stdout
+    merged = json.loads(open(cell_files(out)[name]).read())
+    fresh = json.loads(open(cell_files(killed_and_resumed["out"])[name]).read())
+    for k in ("cell", "cell_hash", "episodes", "first_episode", *sweep.EPISODE_ARRAYS,
+              "discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
+              "undiscounted_return_se", "terminal_fraction", "mean_steps",
+              "belief_empty_episodes"):
+        assert merged[k] == fresh[k], k
+    assert [p["episodes"] for p in merged["parts"]] == [4, 4]
+    assert merged["wall_seconds"] == sum(p["wall_seconds"] for p in merged["parts"])
+    before = snapshot(out)
+    for extra, words in ((["--episodes", "2"], ["episodes 8 -> 2"]),
+                         (["--seed", "1"], ["seed 0 -> 1"])):
+        res = run_sweep_proc(config, out, *extra)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+        for w in [name, "new --out", "--force", *words]:
+            assert w in res.stderr, (w, res.stderr)
+        assert snapshot(out) == before
+    dry = run_sweep_proc(config, out, "--dry-run")
+    assert dry.returncode == 0 and f"{name}" in dry.stdout and " done" in dry.stdout
+
+
+def test_unreadable_inputs_are_one_line(tmp_path):
+    folder = tmp_path / "cfg.toml"
+    folder.mkdir()
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"seed = 0\n\xff\xfe\n")
+    for path, words in ((folder, ["is a folder"]), (binary, ["not UTF-8"])):
+        with pytest.raises(ConfigError) as e:
+            sweep.load_config(str(path))
+        assert "\n" not in str(e.value) and all(w in str(e.value) for w in words)
+    # a budget beyond the domain's key space is refused by the sweep's preflight
+    with pytest.raises(ConfigError, match=r"cell maintenance-medium-pomcp-8000000: sims "
+                                          r"must be at most 7669583"):
+        sweep.prepare({"problem": [{"domain": "maintenance", "planners": ["pomcp"],
+                                    "sims": [8000000]}]})
+    # a cell file that is not UTF-8 is corrupt: redone with a notice, named by plot
+    cell = sweep.Cell("tiger", "default", "pomcp", 8, 3)
+    os.makedirs(tmp_path / "out" / "cells")
+    open(sweep.cell_path(str(tmp_path / "out"), cell), "wb").write(b"\xff\xfe{")
+    assert sweep.check_cell_file(str(tmp_path / "out"), cell) == (None, "corrupt (not UTF-8)")
+    from airec_jax.sweep_cli import plot_warnings
+    assert plot_warnings(str(tmp_path / "out")) == [
+        f"warning: skipped cell file {cell.name}.json: corrupt (not UTF-8)"]
+
+
+def test_closed_stdout_does_not_kill_the_sweep(killed_and_resumed):
+    """``airec sweep ... | head -1``: the reader has gone; the command still succeeds."""
+    proc = subprocess.Popen(sweep_cmd(killed_and_resumed["config"], killed_and_resumed["out"],
+                                      "--dry-run"), cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
