@@ -59,6 +59,7 @@ def run_cell_task(run_kwargs: dict, cpu_devices: int) -> dict:
 _WATCHDOG_SRC = r'''
 import os
 import signal
+import time
 
 
 def _ray_descendants(root: int) -> dict:

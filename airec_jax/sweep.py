@@ -37,10 +37,11 @@ from typing import Callable, Optional
 
 from airec_jax.io import check_output_dir, write_json_atomic
 from airec_jax.options import ConfigError
-from airec_jax.sweep_cells import (CSV_COLUMNS, SCHEMA_VERSION, Cell, cell_path,  # noqa: F401
-                                   check_cell_file, classify, collect, config_hash,
-                                   describe_differences, merge_parts, order_cells,
-                                   read_cell_file, read_summary_csv, write_summary_csv)
+from airec_jax.sweep_cells import (CSV_COLUMNS, EPISODE_ARRAYS, SCHEMA_VERSION,  # noqa: F401
+                                   Cell, cell_path, check_cell_file, classify, collect,
+                                   config_hash, describe_differences, merge_parts,
+                                   order_cells, read_cell_file, read_summary_csv,
+                                   write_summary_csv)
 from airec_jax.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
                                     config_cells, load_config, parse_config, prepare,
                                     validate_cells)
