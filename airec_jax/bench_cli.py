@@ -39,8 +39,8 @@ def cmd_bench(args):
         if args.json:
             from airec_jax.io import check_output_file
             check_output_file(args.json, "--json")
-        from airec_jax import preflight
-        preflight.check_run(args.domain, args.setting, args.planner, args.sims,
+        from airec_jax import runner
+        runner.check_run(args.domain, args.setting, args.planner, args.sims,
                             args.episodes, None, args.lanes, **opts)
         from airec_jax.bench import bench_episodes, bench_search
         if args.mode == "episodes":

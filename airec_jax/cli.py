@@ -14,13 +14,13 @@ from airec_jax.options import ConfigError
 
 
 def cmd_run(args):
-    from airec_jax import preflight
+    from airec_jax import runner
     from airec_jax.io import OutputError, check_output_file
     from airec_jax.runner import run_cell
     try:
         if args.json:
             check_output_file(args.json, "--json")
-        preflight.check_run(args.domain, args.setting, args.planner, args.sims,
+        runner.check_run(args.domain, args.setting, args.planner, args.sims,
                             args.episodes, args.particles, args.lanes, args.traces,
                             **planner_options(args))
         res = run_cell(args.domain, args.setting, args.planner, args.sims, args.episodes,

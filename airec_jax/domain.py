@@ -296,6 +296,21 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
                  flat_s, on)
         expect("apply_features(...)", fs[0], (S,), "int")
 
+    variables = tuple(domain.intention_variables)
+    if variables:
+        names = [v[0] for v in variables]
+        if len(set(names)) != len(names) or any(len(v[1]) < 1 for v in variables):
+            _reject(domain, "intention_variables must be (name, labels) pairs with distinct "
+                            "names and at least one label each")
+        if not set(domain.intention_needs) <= set(names):
+            _reject(domain, f"intention_needs {tuple(domain.intention_needs)} must name "
+                            f"intention variables {tuple(names)}")
+        iv = run("intentions", jax.vmap(domain.intentions), flat_s)
+        expect("intentions(state)", iv[0], (len(variables),), "int")
+        hi = np.asarray([len(v[1]) for v in variables])
+        if np.any((np.asarray(iv) < -1) | (np.asarray(iv) >= hi)):
+            _reject(domain, "intentions(state) returned a value outside [-1, len(labels))")
+
 
 @dataclasses.dataclass(frozen=True)
 class DomainSpec:

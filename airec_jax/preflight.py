@@ -131,13 +131,3 @@ def check_spec(spec, cfg, episodes: int, lanes=None, traces: bool = False,
     num_params = len(spec.domain.make_params(**spec.params))
     return check_cell(spec.domain, cfg, episodes, lanes, devices, platform, num_params,
                       traces, what=what)
-
-
-def check_run(domain: str, setting, planner: str, sims: int, episodes: int,
-              particles=None, lanes=None, traces: bool = False, what: str = "this cell",
-              **options) -> dict:
-    """Resolve a run as ``run_cell`` will (ConfigError on bad input), then
-    :func:`check_spec` it: what ``airec run`` and ``airec bench`` call before any work."""
-    from airec_jax.runner import build
-    spec, cfg, _ = build(domain, setting, planner, sims, particles, **options)
-    return check_spec(spec, cfg, episodes, lanes, traces, what)

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax import registry, traces
+from airec_jax import preflight, registry, traces
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError, check_int
@@ -206,6 +206,7 @@ def evaluate(domain, setting: str | None = None,
     check_int("first_episode", first_episode, minimum=0)
     setting_name = _setting_name(domain, setting)
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
+    preflight.check_spec(spec, cfg, episodes, lanes)   # limits and memory, before work
     enable_compilation_cache()
     dom = spec.domain
     params = batched_params(dom, spec.params, episodes)
@@ -259,3 +260,12 @@ def run_cell(domain, setting: str | None = None,
     return evaluate(domain, setting, planner, sims, episodes, seed, particles=particles,
                     first_episode=first_episode, lanes=lanes, log=log,
                     **options).summary(traces=return_traces)
+
+
+def check_run(domain: str, setting, planner: str, sims: int, episodes: int,
+              particles=None, lanes=None, traces: bool = False, what: str = "this cell",
+              **options) -> dict:
+    """Resolve a run as ``run_cell`` will (ConfigError on bad input), then
+    preflight.check_spec it: what ``airec run`` and ``airec bench`` call before any work."""
+    spec, cfg, _ = build(domain, setting, planner, sims, particles, **options)
+    return preflight.check_spec(spec, cfg, episodes, lanes, traces, what)
