@@ -121,9 +121,7 @@ def _put(v, i, x):
 @dataclasses.dataclass(frozen=True, repr=False)
 class Assembly(Domain):
     name = "assembly"
-    discount = 0.95
     reward_range = 30.0
-    max_steps = 100
     supports_relevance = True
     # Long uniform rollouts: 4 rollout steps per lane iteration (x1.9 sims/s, measured
     # by scripts/benchmark.py Part 4); results do not depend on it.

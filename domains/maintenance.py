@@ -121,12 +121,8 @@ def compact_tick(c, coins, penalise):
 @dataclasses.dataclass(frozen=True, repr=False)
 class Maintenance(Domain):
     name = "maintenance"
-    num_actions = 7
-    num_obs = 40
-    state_size = STATE_SIZE
-    discount = 0.95
+    num_actions, num_obs, state_size = 7, 40, STATE_SIZE
     reward_range = 30.0
-    max_steps = 100
     action_names = ("perceive", "bring screwdriver", "bring multimeter", "bring part",
                     "bring hammer", "bring drill", "bring pliers")
     supports_relevance = True

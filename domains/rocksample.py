@@ -42,11 +42,8 @@ def check_efficiency(distance):
 @dataclasses.dataclass(frozen=True, repr=False)
 class RockSample(Domain):
     name = "rocksample"
-    discount = 0.95
     reward_range = 20.0
-    max_steps = 100
     num_obs = 3
-    supports_relevance = False
     # Long uniform rollouts: 4 rollout steps per lane iteration (x1.9 sims/s, measured
     # by scripts/benchmark.py Part 4); results do not depend on it.
     rollout_burst = 4

@@ -24,12 +24,8 @@ STATE_SIZE = 1
 @dataclasses.dataclass(frozen=True, repr=False)
 class Tiger(Domain):
     name = "tiger"
-    num_actions = 3
-    num_obs = 2
-    state_size = STATE_SIZE
-    discount = 0.95
+    num_actions, num_obs, state_size = 3, 2, STATE_SIZE
     reward_range = 110.0
-    max_steps = 100
     action_names = ("listen", "open left", "open right")
     supports_relevance = False
 

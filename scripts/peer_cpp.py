@@ -43,26 +43,8 @@ def _load_helpers():
 
 
 pc = _load_helpers()
-
-
-def positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def nonneg_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
+sys.path.insert(0, ROOT)
+from airec_jax.args import int_arg  # noqa: E402  (no JAX: argument parsing only)
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -77,16 +59,16 @@ def parse_args(argv=None):
                     help="local copy of intention_recognition_ros/src/rageplan")
     ap.add_argument("--cells", default=",".join(pc.DEFAULT_CELLS),
                     help="comma list of DOMAIN-PLANNER (maintenance|assembly, pomcp|pgs|rage)")
-    ap.add_argument("--sims", type=positive_int, default=None,
+    ap.add_argument("--sims", type=int_arg("sims", 1), default=None,
                     help="simulations per step for every cell (default: Maintenance 1024, "
                          "Assembly 8192)")
-    ap.add_argument("--episodes", type=positive_int, default=100)
-    ap.add_argument("--repeats", type=positive_int, default=2,
+    ap.add_argument("--episodes", type=int_arg("episodes", 1), default=100)
+    ap.add_argument("--repeats", type=int_arg("repeats", 1), default=2,
                     help="alternating C++/ours runs per cell; the fastest is kept")
     ap.add_argument("--setting", default="medium", help="Maintenance: low, medium, high")
-    ap.add_argument("--seed", type=nonneg_int, default=0, help="our seed (the C++ uses 0)")
-    ap.add_argument("--cpp-core", type=nonneg_int, default=0)
-    ap.add_argument("--our-core", type=nonneg_int, default=0)
+    ap.add_argument("--seed", type=int_arg("seed", 0), default=0, help="our seed (the C++ uses 0)")
+    ap.add_argument("--cpp-core", type=int_arg("cpp-core", 0), default=0)
+    ap.add_argument("--our-core", type=int_arg("our-core", 0), default=0)
     ap.add_argument("--cache-dir", default=None,
                     help=f"build cache root (default {pc.default_cache_root()})")
     ap.add_argument("--rebuild", action="store_true", help="ignore a cached build")
@@ -207,8 +189,7 @@ def main(argv=None):
             f"{'C++ return':>17s}  {'our return':>17s}")
     print(f"\n{args.episodes} episodes, fastest of {args.repeats} alternating runs; "
           f"C++ on core {args.cpp_core}, ours on core {args.our_core} (one JAX CPU device)")
-    print(head)
-    print("-" * len(head))
+    print(head, "-" * len(head), sep="\n")
     for r in results:
         c, o = r["cpp"], r["ours"]
         print(f"{r['cell']:34s} {r['cpp_wall_seconds']:8.2f} {r['our_wall_seconds']:8.2f} "

@@ -24,31 +24,22 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from airec_jax.args import int_arg  # noqa: E402
 from airec_jax import peer  # noqa: E402  (numpy only; pomdp_py is imported lazily)
 
 DOMAINS = {"tiger": ("Tiger", None), "rocksample": ("RockSample(7,8)", "7x8")}
 
 
-def positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sims", type=positive_int, default=1024,
+    ap.add_argument("--sims", type=int_arg("sims", 1), default=1024,
                     help="simulations per step (and particles) for both planners")
-    ap.add_argument("--episodes-ours", type=positive_int, default=100)
-    ap.add_argument("--episodes-peer", type=positive_int, default=10)
-    ap.add_argument("--episodes-ours-rocksample", type=positive_int, default=None,
+    ap.add_argument("--episodes-ours", type=int_arg("episodes-ours", 1), default=100)
+    ap.add_argument("--episodes-peer", type=int_arg("episodes-peer", 1), default=10)
+    ap.add_argument("--episodes-ours-rocksample", type=int_arg("episodes-ours-rocksample", 1), default=None,
                     help="RockSample episodes for ours (default: --episodes-ours)")
-    ap.add_argument("--episodes-peer-rocksample", type=positive_int, default=None,
+    ap.add_argument("--episodes-peer-rocksample", type=int_arg("episodes-peer-rocksample", 1), default=None,
                     help="RockSample episodes for pomdp_py (default: --episodes-peer; "
                          "about a minute each at 1024 sims)")
     ap.add_argument("--domains", default="tiger,rocksample",

@@ -29,8 +29,7 @@ class Chain(Domain):
     max_steps = 10
     supports_relevance = True
     num_features = 2
-    entry_action = (0, 1)
-    entry_feature = (0, 1)
+    entry_action = entry_feature = (0, 1)      # entry i: action i, feature i
 
     def init_state(self, key, params):
         return jnp.zeros((1,), jnp.int32)
