@@ -58,14 +58,21 @@ def cell_bytes(domain, cfg, episodes: int, lanes: int, devices: int = 1,
     if W > 1:
         tree += M * 4 + M * A * 4
     records = N * (4 + 4 + 4 * S + 1)
-    carry = C * S * 4 + T * 16 + 8 * E + F + 64
+    V = len(getattr(domain, "intention_variables", ()))
+    K = max((len(v[1]) for v in getattr(domain, "intention_variables", ())), default=0)
+    # Per-step records (episode.StepRecords): actions, observations, rewards, activity,
+    # belief size, reinvigorated; root visits and Q-values per action; the intention
+    # posteriors and truths.
+    step_rec = T * (24 + 8 * A + 4 * V * (K + 1) + 4 * V)
+    carry = C * S * 4 + step_rec + 8 * E + F + 64
     sim_lane = 2 * S * 4 + 4 * D * 4 + 96
-    group = G * (2 * tree + records + 3 * C * S * 4)
+    group = G * (2 * tree + records + 2 * carry + 3 * C * S * 4)
     init = P * (S * 4 + 8)
-    episode_rows = per_dev * (8 + 4 * num_params + T * 16 + 24) * 2   # inputs + results
+    episode_rows = per_dev * (8 + 4 * num_params + step_rec + 24) * 2   # inputs + results
     device = int(MARGIN * (L * (tree + records + carry + W * sim_lane) + group + init)
                  + episode_rows)
-    host = episodes * (T * 16 + 24 + HOST_BYTES_PER_EPISODE + (T * 80 if traces else 0))
+    host = episodes * (step_rec + 24 + HOST_BYTES_PER_EPISODE
+                       + (T * (80 + 40 * A + 20 * V * (K + 2)) if traces else 0))
     return {"device": device, "host": host,
             "total": device * max(devices, 1) + host + RUNTIME_BYTES}
 
