@@ -127,6 +127,7 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
     import jax.numpy as jnp
     from airec_jax.episode import choose_action
     from airec_jax.lane_search import search_lanes
+    from airec_jax.tree import ROOT, q_values
 
     one = lambda x: jnp.asarray(x)[None]
     out = search_lanes(domain, cfg, knobs, jax.tree.map(one, params), one(k_search),
@@ -135,10 +136,10 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
     out = jax.tree.map(lambda x: x[0], out)
     a = choose_action(domain, cfg, belief, feature_on, k_final, out, params)
     t = out.tree
-    visits = t.child_visits[0]
-    q = jnp.where(visits > 0, t.child_value[0] / jnp.maximum(visits, 1), jnp.nan)
+    visits = t.child_visits[ROOT]
+    q = jnp.where(visits > 0, q_values(t, ROOT), jnp.nan)
     records = out.replace(tree=None)
-    return a, q, visits, t.node_visits[0], t.num_nodes, records
+    return a, q, visits, t.node_visits[ROOT], t.num_nodes, records
 
 
 def _update_fn(domain, cfg, params, knobs, k_bel, k_ire, belief, count, feature_on,
@@ -241,7 +242,6 @@ class Planner:
                        else "IRE")
                 raise ConfigError(f"plan is required: {why} uses the last search; pass "
                                   "plan=planner.plan(belief, ...)")
-            import jax.numpy as jnp
             from airec_jax.search_core import D1Record
             return D1Record.zeros((self.config.num_simulations,),
                                   self.domain.state_size).output(None, belief.table)

@@ -39,11 +39,7 @@ def cmd_run(args):
     print(f"  {res['wall_seconds']:.1f} s run ({res['sims_per_second']:.0f} sims/s), "
           f"{res['compile_seconds']:.1f} s compile, {res['device']}")
     if args.json:
-        import shlex
-        import sys
-
         from airec_jax.io import write_json_atomic
-        res["command"] = shlex.join(["airec"] + sys.argv[1:])
         try:
             write_json_atomic(args.json, res)
         except OutputError as e:

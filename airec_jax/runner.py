@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shlex
 import subprocess
+import sys
 import time
 from typing import Any, Callable, Optional
 
@@ -129,10 +131,6 @@ class Evaluation:
     episode_steps: np.ndarray
     terminal: np.ndarray
     belief_empty: np.ndarray
-    actions: np.ndarray
-    observations: np.ndarray
-    rewards: np.ndarray
-    activity: np.ndarray
     wall_seconds: float
     compile_seconds: float
     lanes_per_device: int
@@ -143,6 +141,12 @@ class Evaluation:
     params: dict
     records: dict = dataclasses.field(repr=False)   # every EpisodeResult field, numpy
     model: Any = dataclasses.field(repr=False, default=None)   # the Domain instance
+
+    # The padded per-step traces ([E, T], -1 / 0 after the end), read from the records.
+    actions = property(lambda self: self.records["actions"])
+    observations = property(lambda self: self.records["observations"])
+    rewards = property(lambda self: self.records["rewards"])
+    activity = property(lambda self: self.records["activity"])
 
     @property
     def intentions(self) -> dict:
@@ -182,6 +186,7 @@ class Evaluation:
             "knobs": dict(self.knobs), "params": dict(self.params),
             "jax_version": jax.__version__, "device": device_name(),
             "git_commit": git_commit(),
+            "command": shlex.join(sys.argv),   # the process that made the record
         }
         summary["intentions"] = self.intentions
         if traces:
@@ -229,8 +234,6 @@ def evaluate(domain, setting: str | None = None,
         episode_steps=np.asarray(res.steps),
         terminal=np.asarray(res.terminal),
         belief_empty=np.asarray(res.belief_empty).astype(bool),
-        actions=np.asarray(res.actions), observations=np.asarray(res.observations),
-        rewards=np.asarray(res.rewards), activity=np.asarray(res.activity),
         wall_seconds=wall, compile_seconds=compile_s,
         lanes_per_device=compiled.lanes, devices=len(compiled.devices),
         config=cfg, rollout_burst=cfg.burst(dom),
