@@ -8,7 +8,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from airec_jax import stream
+from airec_jax import capacity, stream
 from airec_jax.episode import EpisodeResult
 
 
@@ -30,6 +30,7 @@ def run_batch(domain, cfg, keys, params, knobs, lanes=None, group=None) -> Episo
     E = keys.shape[0]
     lanes = stream.default_lanes(E) if lanes is None else lanes
     group = stream.default_group(lanes) if group is None else group
+    cfg, knobs = capacity.shared(domain, cfg, knobs)
     return stream.run_stream(domain, cfg, keys, params, knobs, lanes, group)
 
 
@@ -44,18 +45,21 @@ def run_batch_sharded(domain, cfg, keys, params, knobs, devices=None, lanes=None
 
 class CompiledBatch:
     """An ahead-of-time compiled runner ``f(keys, params, knobs) -> EpisodeResult`` for
-    one episode count. With several devices the episodes are padded to a multiple of the
-    device count (the padding episodes are played and dropped), then sharded."""
+    one episode count and one simulation budget, on the executable of the budget's
+    capacity bucket (:mod:`airec_jax.capacity`; ``budget``: the traced budget knobs it
+    adds). With several devices the episodes are padded to a multiple of the device count
+    (the padding episodes are played and dropped), then sharded."""
 
-    def __init__(self, compiled, episodes, padded, devices, lanes):
+    def __init__(self, compiled, episodes, padded, devices, lanes, budget, reused=False):
         self._compiled, self.episodes, self.padded = compiled, episodes, padded
-        self.devices, self.lanes = devices, lanes
+        self.devices, self.lanes, self.budget = devices, lanes, budget
+        self.reused = reused          # the executable was already compiled in this process
 
     def __call__(self, keys, params, knobs):
         if keys.shape[0] != self.episodes:
             raise ValueError(f"compiled for {self.episodes} episodes, got {keys.shape[0]}")
         keys, params = _pad(keys, params, self.padded)
-        res = self._compiled(keys, params, knobs)
+        res = self._compiled(keys, params, dict(knobs, **self.budget))
         if self.padded == self.episodes:
             return res
         return jax.tree.map(lambda x: x[:self.episodes], res)
@@ -72,7 +76,10 @@ def _pad(keys, params, padded):
 def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
     """Compile the streaming runner for len(keys) episodes, sharded over ``devices``
     (default: all local devices; one device when there is one or the batch is a single
-    episode). ``lanes`` is per device. Returns a :class:`CompiledBatch`."""
+    episode). ``lanes`` is per device. Returns a :class:`CompiledBatch`.
+
+    Budgets that share a capacity bucket share one executable: it is compiled once per
+    process (and found in the persistent compilation cache by later processes)."""
     from airec_jax import cpu_rng
     cpu_rng.apply()
     devices = tuple(jax.local_devices() if devices is None else devices)
@@ -85,12 +92,30 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
              else min(lanes, per_dev))
     group = stream.default_group(lanes)
     pk, pp = _pad(keys, params, padded)
-    if n == 1:
-        fn = jax.jit(lambda k, p, kn: stream.run_stream.__wrapped__(
-            domain, cfg, k, p, kn, lanes, group))
+    exec_cfg, exec_knobs = capacity.shared(domain, cfg, knobs)
+    budget = {k: v for k, v in exec_knobs.items() if k not in knobs}
+    avals = jax.tree.map(lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x)),
+                         (pk, pp, exec_knobs))
+    sig = (domain, exec_cfg, devices, lanes, group, jax.tree.structure(avals),
+           tuple((a.shape, a.dtype) for a in jax.tree.leaves(avals)))
+    reused = sig in _EXECUTABLES
+    if reused:
+        _EXECUTABLES[sig] = _EXECUTABLES.pop(sig)            # most recently used last
     else:
-        fn = _sharded_fn(domain, cfg, devices, lanes, group)
-    return CompiledBatch(fn.lower(pk, pp, knobs).compile(), E, padded, devices, lanes)
+        if len(_EXECUTABLES) >= _KEEP:
+            _EXECUTABLES.pop(next(iter(_EXECUTABLES)))      # the least recently used
+        fn = _sharded_fn(domain, exec_cfg, devices, lanes, group) if n > 1 else jax.jit(
+            lambda k, p, kn: stream.run_stream.__wrapped__(domain, exec_cfg, k, p, kn,
+                                                          lanes, group))
+        _EXECUTABLES[sig] = fn.lower(*avals).compile()
+    return CompiledBatch(_EXECUTABLES[sig], E, padded, devices, lanes, budget, reused)
+
+
+# Compiled executables of this process by signature (domain, capacity config, devices,
+# lanes, group, argument shapes): cells of one bucket compile once. A sweep cycles through
+# a few of them; _KEEP bounds the memory they hold.
+_EXECUTABLES: dict = {}
+_KEEP = 8
 
 
 @functools.lru_cache(maxsize=None)

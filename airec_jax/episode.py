@@ -102,10 +102,11 @@ def empty_records(domain) -> StepRecords:
         intent_truth=jnp.full((T, V), -1, jnp.int32))
 
 
-def init_carry(domain, cfg, key, params):
-    """(the episode's carry before its first step, its step-key root)."""
+def init_carry(domain, cfg, key, params, knobs=None):
+    """(the episode's carry before its first step, its step-key root). ``knobs`` carries
+    the traced budget of a bucket executable (:mod:`airec_jax.capacity`), if any."""
     k_true, k_bel, k_steps = jax.random.split(key, 3)
-    bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params)
+    bel, count = belief_lib.initial_belief(domain, cfg, k_bel, params, knobs)
     F = max(domain.num_features, 1)
     return EpisodeCarry(
         t=jnp.int32(0), done=jnp.bool_(False), state=domain.init_state(k_true, params),
@@ -144,7 +145,8 @@ def observe(domain, cfg, knobs, params, belief, count, feature_on, out, action, 
     feature_on); ``kept`` particles came from the update itself, count - kept from the
     local move."""
     new_bel, new_count, kept = belief_lib.update(domain, cfg, k_bel_up, belief, count, out,
-                                           action, obs, params, enabled=enabled)
+                                           action, obs, params, enabled=enabled,
+                                           knobs=knobs)
     table = out.table
     if cfg.use_ire:
         feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)

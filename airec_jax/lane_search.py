@@ -68,7 +68,7 @@ class Engine(SearchSetup):
 
     def empty_outs(self):
         """The D1Record of B searches, empty."""
-        return D1Record.zeros((self.B, self.N), self.domain.state_size)
+        return D1Record.zeros((self.B, self.N_cap), self.domain.state_size)
 
     def first_sims(self, active, n_trees=None):
         """int32[n * W]: the first simulation of each lane (N = parked)."""

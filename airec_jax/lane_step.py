@@ -130,7 +130,7 @@ def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
         path_prefix=put(lanes.path_prefix, lanes.acc),
         path_reward=put(lanes.path_reward, r) if eng.cfg.use_ire else lanes.path_reward)
     pend = pending(eng, lanes2, ends, *insert)
-    d1 = d1.write((tid, jnp.where(ends, lanes2.sim, eng.N)), lanes2)
+    d1 = d1.write((tid, jnp.where(ends, lanes2.sim, eng.N_cap)), lanes2)   # N_cap: dropped
 
     ts, sim = _next_sims(eng, ts, ends, lanes2.sim)
     new = eng.start(keys, belief, count, sim, paths=paths_of(lanes2))

@@ -27,7 +27,7 @@ def run_batch_lockstep(domain, cfg, keys, params, knobs, env_params=None) -> Epi
     ``scripts/fit_recovery.py``); the initial states are drawn with the planner's."""
     T = domain.max_steps
     env_params = params if env_params is None else env_params
-    c0, k_steps = jax.vmap(lambda k, p: init_carry(domain, cfg, k, p))(keys, params)
+    c0, k_steps = jax.vmap(lambda k, p: init_carry(domain, cfg, k, p, knobs))(keys, params)
 
     def body(c):
         active = (c.t < T) & ~c.done

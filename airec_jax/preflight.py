@@ -109,7 +109,9 @@ def check_cell(domain, cfg, episodes: int, lanes: int, devices: int = 1,
             f"sims must be at most {cap} for domain {domain.name!r} (child keys "
             f"(sims+1)*{domain.num_actions} actions*{domain.num_obs} observations must stay "
             f"below 2^31), got {cfg.num_simulations}")
-    need = cell_bytes(domain, cfg, episodes, lanes, devices, num_params, traces)
+    from airec_jax import capacity      # the arrays are those of the budget's bucket
+    need = cell_bytes(domain, capacity.exec_config(domain, cfg), episodes, lanes, devices,
+                      num_params, traces)
     have = available_bytes(platform) if available is None else available
     if platform == "cpu":
         used, where = need["total"], "this machine has"

@@ -16,7 +16,7 @@ from airec_jax.episode import (EpisodeResult, init_carry, real_step, real_step_k
 
 def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult:
     """One episode with the sequential reference search (vmap it for a batch)."""
-    c0, k_steps = init_carry(domain, cfg, key, params)
+    c0, k_steps = init_carry(domain, cfg, key, params, knobs)
 
     def body(c):
         keys = real_step_keys(k_steps, c.t)

@@ -105,6 +105,6 @@ def search(domain, cfg, knobs, params, key, belief, count, table):
         return tree, d1.write((i,), c), table
 
     init = (tree_lib.empty_tree(setup.capacity, domain.num_actions),
-            D1Record.zeros((N,), domain.state_size), table)
+            D1Record.zeros((setup.N_cap,), domain.state_size), table)
     tree, d1, table = jax.lax.fori_loop(0, N, one_sim, init)
     return d1.output(tree, table)

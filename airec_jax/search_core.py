@@ -12,7 +12,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax import relevance, tree as tree_lib
+from airec_jax import capacity, relevance, tree as tree_lib
 from airec_jax.tree import EMPTY, ROOT
 
 
@@ -77,14 +77,17 @@ class Backup:
 
 
 class SearchSetup:
-    """The static shape of a search: N simulations, depth cap D, tree capacity N + 1,
-    the discount powers g (and gamma_f powers gf for IRE), IRE's action -> entry map."""
+    """The shape of a search: N simulations (traced in a bucket executable, see
+    :mod:`airec_jax.capacity`) of at most N_cap = cfg.num_simulations, depth cap D, tree
+    capacity N_cap + 1, the discount powers g (and gamma_f powers gf for IRE), IRE's
+    action -> entry map. Arrays are sized by N_cap; N only bounds the loops."""
 
     def __init__(self, domain, cfg, knobs):
         self.domain, self.cfg, self.knobs = domain, cfg, knobs
-        self.N = cfg.num_simulations
+        self.N = capacity.sims(cfg, knobs)
+        self.N_cap = cfg.num_simulations
         self.D = cfg.depth(domain.discount)
-        self.capacity = self.N + 1
+        self.capacity = self.N_cap + 1
         tree_lib.check_key_space(self.capacity, domain.num_actions, domain.num_obs)
         self.g = power_table(domain.discount, self.D)
         self.gf = power_table(knobs["gamma_f"], self.D)

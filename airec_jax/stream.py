@@ -86,7 +86,8 @@ def _put(tree, idx, new):
 def _init_episodes(eng, keys, params, ep):
     """(carry, step-key root, params) of episodes ``ep`` before their first step."""
     p = _take(params, ep)
-    c, k_steps = jax.vmap(lambda k, pi: init_carry(eng.domain, eng.cfg, k, pi))(keys[ep], p)
+    c, k_steps = jax.vmap(lambda k, pi: init_carry(eng.domain, eng.cfg, k, pi, eng.knobs))(
+        keys[ep], p)
     return c, k_steps, p
 
 

@@ -68,5 +68,9 @@ def test_estimate_bounds_the_compiled_runner_from_above():
                              devices=jax.local_devices()[:1])
     m = compiled._compiled.memory_analysis()
     actual = m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
-    est = preflight.cell_bytes(spec.domain, cfg, E, lanes, 1, len(params))["device"]
+    # The executable is that of the budget's capacity bucket (64 sims: 256), which is
+    # what check_cell estimates.
+    from airec_jax import capacity
+    est = preflight.cell_bytes(spec.domain, capacity.exec_config(spec.domain, cfg), E, lanes,
+                               1, len(params))["device"]
     assert actual <= est <= 4 * actual

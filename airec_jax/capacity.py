@@ -1,0 +1,81 @@
+"""Capacity buckets: one executable serves many simulation budgets (issue #12).
+
+The simulation budget N and the particle count P only bound loops and counts: the tree,
+the depth-1 record and the belief buffer are arrays of a static *capacity*. So an
+executable compiled for capacity C plays every budget N <= C, bit-identically to one
+compiled for exactly N, when N and P arrive as traced values:
+
+* the tree's node ids come from a counter and its hash lookups find the same child for
+  any table size; rows past N of the depth-1 record stay invalid;
+* every random draw over a particle or attempt axis is a prefix of the same draw over a
+  longer axis (threefry draws ``randint``/``split``/``uniform`` element by element), and
+  the rows past the budget are masked out.
+
+Budgets are bucketed by powers of :data:`FACTOR` from :data:`BASE` (32, 256, 2048, 16384,
+131072, ...): the paper's 13 budgets 32 .. 131072 compile 5 executables per domain and
+planner instead of 13. The price is the O(capacity) part of a real step (resetting a
+tree, scanning the depth-1 record), at most FACTOR times that of an exact executable and
+small beside the N simulations of the search.
+
+:func:`shared` turns a (config, knobs) pair into the executable's: the config with its
+budget replaced by the capacities, and the knobs with the true budget added under
+:data:`SIMS` and :data:`PARTICLES`. Code below the batch layer reads the budget through
+:func:`sims`, :func:`particles` and :func:`transforms`, which return the traced value
+when it is there and the static one otherwise (the sequential reference, the lock-step
+runner, the API's single searches).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+BASE, FACTOR = 32, 8
+SIMS, PARTICLES = "budget_sims", "budget_particles"
+
+
+def bucket(n: int) -> int:
+    """The capacity that budget ``n`` runs in: the smallest BASE * FACTOR^k >= n."""
+    cap = BASE
+    while cap < n:
+        cap *= FACTOR
+    return cap
+
+
+def exec_config(domain, cfg):
+    """``cfg`` with its budget replaced by the capacities of its bucket. Keeps the exact
+    capacity (no sharing) where the bucket's tree would not fit the hash key space
+    ((N + 1) * A * O < 2^31, :func:`airec_jax.tree.check_key_space`)."""
+    n_cap = bucket(cfg.num_simulations)
+    if (n_cap + 1) * domain.num_actions * domain.num_obs >= 2 ** 31:
+        n_cap = cfg.num_simulations
+    return dataclasses.replace(cfg, num_simulations=n_cap, num_particles=bucket(cfg.particles))
+
+
+def shared(domain, cfg, knobs):
+    """(config, knobs) of the bucket executable that plays ``cfg``'s budget: the
+    :func:`exec_config` and ``knobs`` with the budget (N, P) added, traced."""
+    import jax.numpy as jnp
+    return exec_config(domain, cfg), dict(knobs, **{SIMS: jnp.int32(cfg.num_simulations),
+                                                    PARTICLES: jnp.int32(cfg.particles)})
+
+
+def sims(cfg, knobs):
+    """The simulation budget: traced (bucket executable) or cfg's."""
+    return knobs[SIMS] if SIMS in knobs else cfg.num_simulations
+
+
+def particles(cfg, knobs):
+    """The particle count: traced (bucket executable) or cfg's."""
+    return knobs[PARTICLES] if PARTICLES in knobs else cfg.particles
+
+
+def transforms(cfg, knobs):
+    """The local-move top-up K = max(1, P // 16) (config.num_transforms' rule)."""
+    if PARTICLES in knobs:
+        import jax.numpy as jnp
+        return jnp.maximum(1, knobs[PARTICLES] // 16)
+    return cfg.num_transforms
+
+
+def exact_knobs(knobs):
+    """``knobs`` without the traced budget (for callers that record or compare them)."""
+    return {k: v for k, v in knobs.items() if k not in (SIMS, PARTICLES)}

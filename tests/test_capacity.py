@@ -1,0 +1,57 @@
+"""Capacity buckets: one executable per bucket of budgets, bit-identical to an exact one."""
+import numpy as np
+
+from airec_jax import capacity, registry, stream
+from airec_jax.batch import batch_keys, compile_batch
+from airec_jax.config import PlannerConfig, make_knobs
+from airec_jax.runner import batched_params
+
+MAINT = registry.get("maintenance").domain
+FIELDS = ("discounted_return", "actions", "observations", "rewards", "steps", "belief_size",
+          "reinvigorated", "intent_posterior", "root_visits", "q_values")
+
+
+def test_buckets():
+    assert [capacity.bucket(n) for n in (1, 32, 33, 256, 257, 2048, 131072)] == \
+        [32, 32, 256, 256, 2048, 2048, 131072]
+    cfg = PlannerConfig(num_simulations=40, num_particles=300)
+    ex = capacity.exec_config(MAINT, cfg)
+    assert (ex.num_simulations, ex.num_particles) == (256, 2048)
+    # A bucket whose child keys would overflow int32 keeps the exact capacity.
+    big = PlannerConfig(num_simulations=140000)
+    assert capacity.exec_config(MAINT, big).num_simulations in (140000, capacity.bucket(140000))
+    A, O = MAINT.num_actions, MAINT.num_obs
+    if (capacity.bucket(140000) + 1) * A * O >= 2 ** 31:
+        assert capacity.exec_config(MAINT, big).num_simulations == 140000
+
+
+def test_bucket_executable_equals_exact_and_is_shared():
+    # A budget (40 sims, 300 particles) far inside its buckets (256, 2048), with the
+    # rejection update and the local-move top-up drawing prefixes of longer draws.
+    cfg = PlannerConfig(num_simulations=40, num_particles=300, belief_update="rejection")
+    keys, knobs = batch_keys(2, np.arange(3)), make_knobs(MAINT)
+    params = batched_params(MAINT, {}, 3)
+    exact = stream.run_stream(MAINT, cfg, keys, params, knobs, 2, 2)
+    shared = compile_batch(MAINT, cfg, keys, params, knobs, lanes=2)
+    got = shared(keys, params, knobs)
+    for f in FIELDS:
+        np.testing.assert_array_equal(np.asarray(got[f]), np.asarray(exact[f]), err_msg=f)
+    assert int(np.asarray(exact["reinvigorated"]).sum()) > 0   # the top-up ran
+
+    # Another budget of the same buckets runs on the same executable, with its own budget.
+    other = compile_batch(MAINT, PlannerConfig(num_simulations=200, num_particles=1000,
+                                               belief_update="rejection"),
+                          keys, params, knobs, lanes=2)
+    assert other._compiled is shared._compiled
+    res = other(keys, params, knobs)
+    assert int(np.asarray(res.root_visits)[:, 0].sum(-1).max()) == 200
+    assert int(np.asarray(got.root_visits)[:, 0].sum(-1).max()) == 40
+
+
+def test_compile_cell_reuses_the_bucket_executable():
+    from airec_jax.runner import compile_cell
+    first = compile_cell("tiger", None, "pomcp", 24, 3, seed=1)
+    again = compile_cell("tiger", None, "pomcp", 9, 3, seed=7)      # same bucket (32)
+    other = compile_cell("tiger", None, "pomcp", 40, 3, seed=1)     # the next one (256)
+    assert again["reused"] and not other["reused"]
+    assert isinstance(first["seconds"], float)
