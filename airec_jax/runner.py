@@ -30,7 +30,7 @@ _CACHE_READY = False
 
 
 def enable_compilation_cache(path: str | None = None) -> None:
-    """Turn on JAX's persistent compilation cache (compile once per budget, ever)."""
+    """Turn on JAX's persistent compilation cache (compile once per capacity bucket, ever)."""
     global _CACHE_READY
     if _CACHE_READY:
         return
@@ -206,17 +206,10 @@ def evaluate(domain, setting: str | None = None,
     :mod:`airec_jax.options` (``alpha=``, ``belief_update=``, ...). ``lanes``: search
     lanes per device (the results do not depend on it). ``log``: called with one line
     before compiling. ConfigError (a ValueError) naming the argument on bad input."""
-    for name, value in (("episodes", episodes), ("seed", seed), ("lanes", lanes)):
-        OPTIONS[name].check(value)
-    check_int("first_episode", first_episode, minimum=0)
     setting_name = _setting_name(domain, setting)
-    spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
-    preflight.check_spec(spec, cfg, episodes, lanes)   # limits and memory, before work
-    enable_compilation_cache()
+    spec, cfg, knobs, keys, params = _prepare(domain, setting, planner, sims, episodes, seed,
+                                              particles, first_episode, lanes, options)
     dom = spec.domain
-    params = batched_params(dom, spec.params, episodes)
-    keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
-
     if log is not None:
         log("compiling (first run of this configuration only)")
     t0 = time.perf_counter()
@@ -240,6 +233,36 @@ def evaluate(domain, setting: str | None = None,
         knobs={k: float(v) for k, v in knobs.items()},
         params={k: float(v) for k, v in dom.make_params(**spec.params).items()},
         records={k: np.asarray(v) for k, v in res.items()}, model=dom)
+
+
+def _prepare(domain, setting, planner, sims, episodes, seed, particles, first_episode,
+             lanes, options):
+    """Validate and preflight a run; (spec, cfg, knobs, keys, params) of its batch."""
+    for name, value in (("episodes", episodes), ("seed", seed), ("lanes", lanes)):
+        OPTIONS[name].check(value)
+    check_int("first_episode", first_episode, minimum=0)
+    spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
+    preflight.check_spec(spec, cfg, episodes, lanes)   # limits and memory, before work
+    enable_compilation_cache()
+    params = batched_params(spec.domain, spec.params, episodes)
+    keys = batch_keys(seed, np.arange(first_episode, first_episode + episodes))
+    return spec, cfg, knobs, keys, params
+
+
+def compile_cell(domain, setting: str | None = None,
+                 planner: str = OPTIONS["planner"].default,
+                 sims: int = OPTIONS["sims"].default,
+                 episodes: int = OPTIONS["episodes"].default,
+                 seed: int = OPTIONS["seed"].default, particles=None, first_episode: int = 0,
+                 lanes=None, **options) -> dict:
+    """Compile the executable ``evaluate`` would run, without playing: {"seconds",
+    "reused"} (reused: this process had compiled it already, for another cell of the
+    same capacity bucket; what ``airec sweep --compile-only`` reports)."""
+    spec, cfg, knobs, keys, params = _prepare(domain, setting, planner, sims, episodes, seed,
+                                              particles, first_episode, lanes, options)
+    t0 = time.perf_counter()
+    compiled = compile_batch(spec.domain, cfg, keys, params, knobs, lanes=lanes)
+    return {"seconds": time.perf_counter() - t0, "reused": compiled.reused}
 
 
 def _setting_name(domain, setting):

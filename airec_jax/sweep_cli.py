@@ -42,6 +42,10 @@ def add_commands(sub):
     p.add_argument("--dry-run", action="store_true",
                    help="validate and preflight every cell, list the cells and their "
                         "state; run nothing")
+    p.add_argument("--compile-only", action="store_true",
+                   help="compile the executable of every cell without playing (cells of "
+                        "one capacity bucket share one) and report the seconds; with an "
+                        "empty AIREC_JAX_CACHE this is the cold compile cost of the sweep")
     p.add_argument("--force", action="store_true",
                    help="redo finished cells made for a different request (another "
                         "seed, options or fewer episodes) instead of refusing; each old "
@@ -117,10 +121,12 @@ def cmd_sweep(args):
     try:
         cells, config, out, source = resolve(args)      # validated and preflighted
         check_output_dir(out)
-        executor = make_executor(args, create=not args.dry_run)
+        executor = make_executor(args, create=not (args.dry_run or args.compile_only))
     except ConfigError as e:
         fail(str(e))
     from airec_jax import sweep
+    if args.compile_only:
+        return _compile_only(cells)
     if args.dry_run:
         conflicts = []
         for c in cells:
@@ -150,6 +156,30 @@ def cmd_sweep(args):
         sys.stderr.write("airec: interrupted; finished cells are kept, rerun the same "
                          "command to resume\n")
         raise SystemExit(130)
+    return 0
+
+
+def _compile_only(cells):
+    """Compile each cell's executable in run order; one line per cell, then the totals."""
+    import time
+
+    from airec_jax.runner import compile_cell, enable_compilation_cache
+    from airec_jax.sweep import order_cells
+    import jax
+    enable_compilation_cache()
+    cache = jax.config.jax_compilation_cache_dir
+    t_all, n_exec, seconds = time.perf_counter(), 0, 0.0
+    for c in order_cells(cells):
+        try:
+            r = compile_cell(**c.run_kwargs())
+        except ConfigError as e:
+            fail(f"{c.name}: {e}")
+        n_exec += not r["reused"]
+        seconds += r["seconds"]
+        what = "shares an executable compiled above" if r["reused"] else "compiled"
+        print(f"{c.name:40s} {r['seconds']:7.1f} s  {what}", flush=True)
+    print(f"{n_exec} executable(s) for {len(cells)} cell(s): {seconds:.1f} s compiling, "
+          f"{time.perf_counter() - t_all:.1f} s in all (compilation cache: {cache})")
     return 0
 
 

@@ -431,3 +431,16 @@ def test_closed_stdout_does_not_kill_the_sweep(killed_and_resumed):
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 0, err
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_compile_only_compiles_one_executable_per_bucket_and_plays_nothing(tmp_path):
+    # Tiger at 8, 16 and 32 sims: one capacity bucket, so one executable for three cells.
+    config = tmp_path / "tiger.toml"
+    config.write_text(TIGER_TOML)
+    out = tmp_path / "out"
+    res = run_sweep_proc(config, out, "--compile-only")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert lines[-1].startswith("1 executable(s) for 3 cell(s)"), res.stdout
+    assert sum("shares an executable" in line for line in lines) == 2, res.stdout
+    assert cell_files(out) == {}
