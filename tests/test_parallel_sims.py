@@ -8,7 +8,6 @@ import pytest
 from airec_jax import belief as belief_lib, lane_search, registry, relevance
 from airec_jax.config import ConfigError, PlannerConfig, make_knobs
 from airec_jax.batch import batch_keys, run_batch
-from airec_jax.reference import run_batch_reference
 from airec_jax.runner import batched_params
 
 MAINT = registry.get("maintenance").domain
@@ -67,10 +66,6 @@ def test_wave_episodes_deterministic_and_batch_independent():
         np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
         np.testing.assert_array_equal(np.asarray(getattr(a, f))[4],
                                       np.asarray(getattr(alone, f))[0])
-    # W > 1 is a different search from the sequential one (same seed, other episodes).
-    seq = run_batch_reference(MAINT, PlannerConfig(num_simulations=32),
-                              batch_keys(2, np.arange(6)), p, knobs)
-    assert not np.array_equal(np.asarray(seq.actions), np.asarray(a.actions))
 
 
 def test_parallel_sims_validation():

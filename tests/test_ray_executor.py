@@ -13,6 +13,7 @@ import pytest
 from tests.helpers import assert_one_line_cli_error
 
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("ray")     # one local Ray instance, one worker
 
 from airec_jax import sweep  # noqa: E402
 from airec_jax.config import ConfigError  # noqa: E402

@@ -11,8 +11,9 @@ from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.batch import run_batch, run_batch_sharded, batch_keys
 from airec_jax.runner import run_cell
 assert jax.device_count() == 2, jax.devices()
-dom = registry.get("maintenance").domain
-cfg = PlannerConfig(planner="rage", num_simulations=16)
+# Tiger (one small executable per device count): sharding is the same for every domain.
+dom = registry.get("tiger").domain
+cfg = PlannerConfig(planner="pomcp", num_simulations=16)
 # 7 episodes: padded to 8 for the two devices, the padding dropped.
 params = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,)), dom.make_params())
 keys, knobs = batch_keys(5, np.arange(7)), make_knobs(dom)

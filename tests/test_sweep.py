@@ -442,5 +442,5 @@ def test_compile_only_compiles_one_executable_per_bucket_and_plays_nothing(tmp_p
     assert res.returncode == 0, res.stderr
     lines = res.stdout.strip().splitlines()
     assert lines[-1].startswith("1 executable(s) for 3 cell(s)"), res.stdout
-    assert sum("shares an executable" in line for line in lines) == 2, res.stdout
+    assert sum("shares the executable of" in line for line in lines) == 2, res.stdout
     assert cell_files(out) == {}
