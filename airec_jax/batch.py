@@ -4,6 +4,7 @@ one-call batches, ahead-of-time compiled batches, and sharding the episodes over
 from __future__ import annotations
 
 import functools
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -98,17 +99,21 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
                          (pk, pp, exec_knobs))
     sig = (domain, exec_cfg, devices, lanes, group, jax.tree.structure(avals),
            tuple((a.shape, a.dtype) for a in jax.tree.leaves(avals)))
-    reused = sig in _EXECUTABLES
-    if reused:
-        _EXECUTABLES[sig] = _EXECUTABLES.pop(sig)            # most recently used last
-    else:
-        if len(_EXECUTABLES) >= _KEEP:
-            _EXECUTABLES.pop(next(iter(_EXECUTABLES)))      # the least recently used
+    with _LOCK:
+        exe = _EXECUTABLES.pop(sig, None)
+        if exe is not None:
+            _EXECUTABLES[sig] = exe                          # most recently used last
+    if exe is None:
         fn = _sharded_fn(domain, exec_cfg, devices, lanes, group) if n > 1 else jax.jit(
             lambda k, p, kn: stream.run_stream.__wrapped__(domain, exec_cfg, k, p, kn,
                                                           lanes, group))
-        _EXECUTABLES[sig] = fn.lower(*avals).compile()
-    return CompiledBatch(_EXECUTABLES[sig], E, padded, devices, lanes, budget, reused)
+        new = fn.lower(*avals).compile()
+        with _LOCK:
+            while len(_EXECUTABLES) >= _KEEP:
+                _EXECUTABLES.pop(next(iter(_EXECUTABLES)))  # the least recently used
+            _EXECUTABLES[sig] = new
+        return CompiledBatch(new, E, padded, devices, lanes, budget, reused=False)
+    return CompiledBatch(exe, E, padded, devices, lanes, budget, reused=True)
 
 
 # Compiled executables of this process by signature (domain, capacity config, devices,
@@ -116,6 +121,7 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
 # a few of them; _KEEP bounds the memory they hold.
 _EXECUTABLES: dict = {}
 _KEEP = 8
+_LOCK = threading.Lock()           # airec sweep --compile-only compiles in threads
 
 
 @functools.lru_cache(maxsize=None)

@@ -265,6 +265,18 @@ def compile_cell(domain, setting: str | None = None,
     return {"seconds": time.perf_counter() - t0, "reused": compiled.reused}
 
 
+def executable_key(domain, setting: str | None = None,
+                   planner: str = OPTIONS["planner"].default,
+                   sims: int = OPTIONS["sims"].default,
+                   episodes: int = OPTIONS["episodes"].default, seed=None, particles=None,
+                   first_episode: int = 0, lanes=None, **options):
+    """What decides a cell's executable (cells with equal keys share one): the domain
+    instance, the bucket config, the episode count and the lanes. No compile."""
+    from airec_jax import capacity
+    spec, cfg, _ = build(domain, setting, planner, sims, particles, **options)
+    return (spec.domain, capacity.exec_config(spec.domain, cfg), episodes, lanes)
+
+
 def _setting_name(domain, setting):
     try:
         return registry.resolve(domain, setting)[0]

@@ -160,26 +160,40 @@ def cmd_sweep(args):
 
 
 def _compile_only(cells):
-    """Compile each cell's executable in run order; one line per cell, then the totals."""
+    """Compile each distinct executable of the cells, one thread per core (XLA compiles
+    without the GIL), and report one line per cell in run order, then the totals."""
     import time
+    from concurrent.futures import ThreadPoolExecutor
 
-    from airec_jax.runner import compile_cell, enable_compilation_cache
-    from airec_jax.sweep import order_cells
     import jax
+
+    from airec_jax.runner import compile_cell, enable_compilation_cache, executable_key
+    from airec_jax.sweep import order_cells
     enable_compilation_cache()
-    cache = jax.config.jax_compilation_cache_dir
-    t_all, n_exec, seconds = time.perf_counter(), 0, 0.0
-    for c in order_cells(cells):
-        try:
-            r = compile_cell(**c.run_kwargs())
-        except ConfigError as e:
-            fail(f"{c.name}: {e}")
-        n_exec += not r["reused"]
-        seconds += r["seconds"]
-        what = "shares an executable compiled above" if r["reused"] else "compiled"
-        print(f"{c.name:40s} {r['seconds']:7.1f} s  {what}", flush=True)
-    print(f"{n_exec} executable(s) for {len(cells)} cell(s): {seconds:.1f} s compiling, "
-          f"{time.perf_counter() - t_all:.1f} s in all (compilation cache: {cache})")
+    cells = order_cells(cells)
+    t_all = time.perf_counter()
+    try:
+        keys = [executable_key(**c.run_kwargs()) for c in cells]
+    except ConfigError as e:
+        fail(str(e))
+    first = {}
+    for c, k in zip(cells, keys):
+        first.setdefault(k, c)
+    jobs = max(1, min(os.cpu_count() or 1, len(first)))
+    with ThreadPoolExecutor(jobs) as pool:
+        futures = {k: pool.submit(compile_cell, **c.run_kwargs()) for k, c in first.items()}
+        seconds = 0.0
+        for c, k in zip(cells, keys):
+            if first[k] is c:
+                r = futures[k].result()
+                seconds += r["seconds"]
+                print(f"{c.name:40s} {r['seconds']:7.1f} s  compiled", flush=True)
+            else:
+                print(f"{c.name:40s} {'':9s} shares the executable of {first[k].name}",
+                      flush=True)
+    print(f"{len(first)} executable(s) for {len(cells)} cell(s): {seconds:.1f} s compiling "
+          f"({jobs} at a time), {time.perf_counter() - t_all:.1f} s in all (compilation "
+          f"cache: {jax.config.jax_compilation_cache_dir})")
     return 0
 
 

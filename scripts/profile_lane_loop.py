@@ -28,7 +28,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from airec_jax import stream  # noqa: E402
+from airec_jax import capacity, stream  # noqa: E402
 from airec_jax.batch import batch_keys  # noqa: E402
 from airec_jax.runner import batched_params, build  # noqa: E402
 
@@ -80,6 +80,7 @@ def main():
     opts = {} if args.rollout_burst is None else {"rollout_burst": args.rollout_burst}
     spec, cfg, knobs = build(args.domain, args.setting, args.planner, args.sims, None, **opts)
     dom = spec.domain
+    cfg, knobs = capacity.shared(dom, cfg, knobs)      # the bucket executable the runner uses
     params = batched_params(dom, spec.params, args.episodes)
     keys = batch_keys(0, np.arange(args.episodes))
     lanes = min(args.lanes, args.episodes)
