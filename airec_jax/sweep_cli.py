@@ -179,7 +179,9 @@ def _compile_only(cells):
     first = {}
     for c, k in zip(cells, keys):
         first.setdefault(k, c)
-    jobs = max(1, min(os.cpu_count() or 1, len(first)))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+        else (os.cpu_count() or 1)
+    jobs = max(1, min(cores, len(first)))
     with ThreadPoolExecutor(jobs) as pool:
         futures = {k: pool.submit(compile_cell, **c.run_kwargs()) for k, c in first.items()}
         seconds = 0.0
