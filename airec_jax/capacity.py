@@ -11,11 +11,15 @@ compiled for exactly N, when N and P arrive as traced values:
   longer axis (threefry draws ``randint``/``split``/``uniform`` element by element), and
   the rows past the budget are masked out.
 
-Budgets are bucketed by powers of :data:`FACTOR` from :data:`BASE` (32, 256, 2048, 16384,
-131072, ...): the paper's 13 budgets 32 .. 131072 compile 5 executables per domain and
-planner instead of 13. The price is the O(capacity) part of a real step (resetting a
-tree, scanning the depth-1 record), at most FACTOR times that of an exact executable and
-small beside the N simulations of the search.
+Budgets are bucketed by powers of a factor F from :data:`BASE` = 32: with the default
+F = 2 a budget runs in the next power of two (exactly its own size for the usual doubling
+budgets, at most 2x otherwise); ``AIREC_CAPACITY_FACTOR=8`` gives buckets 32, 256, 2048,
+16384, 131072, so the paper's 13 budgets compile 5 executables per domain and planner
+instead of 13. The price is the O(capacity) part of a real step (resetting trees, the
+depth-1 record, the belief buffer and its intention readout), measured with
+``scripts/capacity_overhead.py`` (Maintenance POMCP, 100 episodes, one core: 1024 sims in
+capacity 2048 run 1.22x the exact time, 300 sims in 2048 1.57x). So F = 2 is the default
+for runs, and F = 8 pays where compiling dominates (the test suite, short explorations).
 
 :func:`shared` turns a (config, knobs) pair into the executable's: the config with its
 budget replaced by the capacities, and the knobs with the true budget added under
@@ -28,15 +32,28 @@ from __future__ import annotations
 
 import dataclasses
 
-BASE, FACTOR = 32, 8
+import os
+
+BASE, DEFAULT_FACTOR = 32, 2
+FACTOR_ENV = "AIREC_CAPACITY_FACTOR"
 SIMS, PARTICLES = "budget_sims", "budget_particles"
 
 
-def bucket(n: int) -> int:
-    """The capacity that budget ``n`` runs in: the smallest BASE * FACTOR^k >= n."""
+def factor() -> int:
+    """The bucket factor F: ``AIREC_CAPACITY_FACTOR`` (an integer >= 2), default 2."""
+    text = os.environ.get(FACTOR_ENV, str(DEFAULT_FACTOR))
+    if not text.isdigit() or int(text) < 2:
+        from airec_jax.options import ConfigError
+        raise ConfigError(f"{FACTOR_ENV} must be an integer >= 2, got {text!r}")
+    return int(text)
+
+
+def bucket(n: int, f: int | None = None) -> int:
+    """The capacity that budget ``n`` runs in: the smallest BASE * F^k >= n."""
+    f = factor() if f is None else f
     cap = BASE
     while cap < n:
-        cap *= FACTOR
+        cap *= f
     return cap
 
 

@@ -2,6 +2,10 @@ import os
 
 import pytest
 
+# Tests compile far more than they play: wide capacity buckets let their small budgets
+# share executables (results do not depend on the bucket; test_capacity pins that).
+os.environ.setdefault("AIREC_CAPACITY_FACTOR", "8")
+
 from airec_jax.runner import enable_compilation_cache
 
 enable_compilation_cache()

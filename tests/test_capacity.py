@@ -1,9 +1,10 @@
 """Capacity buckets: one executable per bucket of budgets, bit-identical to an exact one."""
 import numpy as np
+import pytest
 
 from airec_jax import capacity, registry, stream
 from airec_jax.batch import batch_keys, compile_batch
-from airec_jax.config import PlannerConfig, make_knobs
+from airec_jax.config import ConfigError, PlannerConfig, make_knobs
 from airec_jax.runner import batched_params
 
 MAINT = registry.get("maintenance").domain
@@ -11,9 +12,18 @@ FIELDS = ("discounted_return", "actions", "observations", "rewards", "steps", "b
           "reinvigorated", "intent_posterior", "root_visits", "q_values")
 
 
-def test_buckets():
-    assert [capacity.bucket(n) for n in (1, 32, 33, 256, 257, 2048, 131072)] == \
+def test_buckets(monkeypatch):
+    assert [capacity.bucket(n, 8) for n in (1, 32, 33, 256, 257, 2048, 131072)] == \
         [32, 32, 256, 256, 2048, 2048, 131072]
+    assert [capacity.bucket(n, 2) for n in (1, 32, 33, 64, 100, 1024, 1025)] == \
+        [32, 32, 64, 64, 128, 1024, 2048]
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "2")
+    assert capacity.bucket(1024) == 1024                  # the default: exact at 2^k
+    for bad in ("1", "x", "-4"):
+        monkeypatch.setenv("AIREC_CAPACITY_FACTOR", bad)
+        with pytest.raises(ConfigError, match="AIREC_CAPACITY_FACTOR must be an integer"):
+            capacity.bucket(10)
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
     cfg = PlannerConfig(num_simulations=40, num_particles=300)
     ex = capacity.exec_config(MAINT, cfg)
     assert (ex.num_simulations, ex.num_particles) == (256, 2048)
@@ -25,7 +35,8 @@ def test_buckets():
         assert capacity.exec_config(MAINT, big).num_simulations == 140000
 
 
-def test_bucket_executable_equals_exact_and_is_shared():
+def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
     # A budget (40 sims, 300 particles) far inside its buckets (256, 2048), with the
     # rejection update and the local-move top-up drawing prefixes of longer draws.
     cfg = PlannerConfig(num_simulations=40, num_particles=300, belief_update="rejection")
@@ -48,7 +59,8 @@ def test_bucket_executable_equals_exact_and_is_shared():
     assert int(np.asarray(got.root_visits)[:, 0].sum(-1).max()) == 40
 
 
-def test_compile_cell_reuses_the_bucket_executable():
+def test_compile_cell_reuses_the_bucket_executable(monkeypatch):
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
     from airec_jax.runner import compile_cell
     first = compile_cell("tiger", None, "pomcp", 24, 3, seed=1)
     again = compile_cell("tiger", None, "pomcp", 9, 3, seed=7)      # same bucket (32)

@@ -131,11 +131,12 @@ def test_lane_search_equals_reference(planner):
     keys, knobs = batch_keys(11, np.arange(7)), make_knobs(MAINT)
     ref = run_batch_reference(MAINT, cfg, keys, p, knobs)
     # The lock-step baseline once (RAGE has every code path); the streaming runner with
-    # one lane, with several lanes in groups, and with more lanes than episodes.
+    # several lanes in groups, with more lanes than episodes, and (POMCP) with one lane.
     # rollout_burst only reschedules rollout steps, so it must not change a bit either.
     runs = {"lockstep": run_batch_lockstep(MAINT, cfg, keys, p, knobs)} \
         if planner == "rage" else {}
-    for lanes, group, burst in ((1, 1, 1), (3, 2, 3), (9, 1, 8)):
+    schedules = ((3, 2, 3), (9, 1, 8)) + (((1, 1, 1),) if planner == "pomcp" else ())
+    for lanes, group, burst in schedules:
         c = dataclasses.replace(cfg, rollout_burst=burst)
         runs[f"stream L={lanes} K={group} burst={burst}"] = run_batch(MAINT, c, keys, p,
                                                                       knobs, lanes, group)

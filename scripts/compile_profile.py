@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Where a compile goes: trace/lower seconds, XLA seconds and the program's size, for the
+bucket executable ``airec run`` would compile (one CPU device, empty cache or not: the
+persistent cache is not used here).
+
+  python3 scripts/compile_profile.py --domain maintenance --planner pomcp --sims 1024
+
+Prints the lowering and compile seconds, StableHLO and optimised-HLO line counts, the
+number of fusions and computations, and the most frequent StableHLO ops.
+"""
+import argparse
+import collections
+import os
+import re
+import sys
+import time
+
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                           + " --xla_force_host_platform_device_count=1").strip()
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--domain", default="maintenance")
+    ap.add_argument("--setting", default=None)
+    ap.add_argument("--planner", default="pomcp")
+    ap.add_argument("--sims", type=int, default=1024)
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--lanes", type=int, default=8)
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from airec_jax import capacity, cpu_rng, stream
+    from airec_jax.batch import batch_keys
+    from airec_jax.runner import batched_params, build
+    cpu_rng.apply()
+    spec, cfg, knobs = build(args.domain, args.setting, args.planner, args.sims, None)
+    dom = spec.domain
+    cfg, knobs = capacity.shared(dom, cfg, knobs)
+    params = batched_params(dom, spec.params, args.episodes)
+    keys = batch_keys(0, np.arange(args.episodes))
+    lanes = min(args.lanes, args.episodes)
+    t0 = time.perf_counter()
+    low = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes,
+                                  stream.default_group(lanes))
+    t1 = time.perf_counter()
+    text = low.as_text()
+    comp = low.compile()
+    t2 = time.perf_counter()
+    hlo = comp.as_text()
+    print(f"{args.domain} {args.planner} sims={args.sims} (capacity {cfg.num_simulations}) "
+          f"episodes={args.episodes} lanes={lanes}")
+    print(f"  trace+lower {t1 - t0:.1f} s, XLA compile {t2 - t1:.1f} s")
+    fusions = len(re.findall(r"= \S+ fusion\(", hlo))
+    comps = len(re.findall(r"^\S.*\{$", hlo, re.M))
+    print(f"  StableHLO lines {text.count(chr(10))}; optimised HLO lines {hlo.count(chr(10))}, "
+          f"fusions {fusions}, computations {comps}")
+    ops = collections.Counter(re.findall(r"stablehlo\.(\w+)", text))
+    print("  most frequent ops: " + ", ".join(f"{k} {v}" for k, v in ops.most_common(12)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
