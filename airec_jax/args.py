@@ -92,6 +92,28 @@ def add_planner_args(p):
             add_option_arg(p, opt.name, default=None)
 
 
+def add_cell_args(p, sims=None, episodes=None):
+    """--domain (default maintenance), --setting, --planner, --sims and --episodes for
+    the measurement scripts, validated by the option table (defaults: ``sims``,
+    ``episodes`` or the table's)."""
+    p.add_argument("--domain", default="maintenance")
+    p.add_argument("--setting", default=None)
+    add_option_arg(p, "planner")
+    add_option_arg(p, "sims", **({} if sims is None else {"default": sims}))
+    add_option_arg(p, "episodes", **({} if episodes is None else {"default": episodes}))
+
+
+def build_cell(args, **options):
+    """``runner.build`` of the cell named by :func:`add_cell_args`'s arguments; a bad
+    name or value is one line and exit 2."""
+    from airec_jax.config import ConfigError
+    from airec_jax.runner import build
+    try:
+        return build(args.domain, args.setting, args.planner, args.sims, None, **options)
+    except ConfigError as e:
+        fail(str(e))
+
+
 def add_run_args(p):
     """--episodes, --seed, --lanes (the ``run`` options)."""
     for opt in role("run"):

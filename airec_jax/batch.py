@@ -103,17 +103,17 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
         exe = _EXECUTABLES.pop(sig, None)
         if exe is not None:
             _EXECUTABLES[sig] = exe                          # most recently used last
-    if exe is None:
+    reused = exe is not None
+    if not reused:
         fn = _sharded_fn(domain, exec_cfg, devices, lanes, group) if n > 1 else jax.jit(
             lambda k, p, kn: stream.run_stream.__wrapped__(domain, exec_cfg, k, p, kn,
                                                           lanes, group))
-        new = fn.lower(*avals).compile()
+        exe = fn.lower(*avals).compile()
         with _LOCK:
             while len(_EXECUTABLES) >= _KEEP:
                 _EXECUTABLES.pop(next(iter(_EXECUTABLES)))  # the least recently used
-            _EXECUTABLES[sig] = new
-        return CompiledBatch(new, E, padded, devices, lanes, budget, reused=False)
-    return CompiledBatch(exe, E, padded, devices, lanes, budget, reused=True)
+            _EXECUTABLES[sig] = exe
+    return CompiledBatch(exe, E, padded, devices, lanes, budget, reused)
 
 
 # Compiled executables of this process by signature (domain, capacity config, devices,

@@ -84,7 +84,7 @@ def add_transforms(domain, cfg, key, old_belief, old_count, buf, count, action, 
     R = max(K, 16) attempts per round, drawn as a prefix of R_cap = max(K_cap, 16)."""
     K = _budget(cfg, knobs)[1]
     R_cap = max(cfg.num_transforms, 16)
-    R = jnp.maximum(K, 16) if isinstance(K, jax.Array) else max(K, 16)
+    R = jnp.maximum(K, 16)
     total = cfg.transform_attempts * K
     max_rounds = -(-total // R)
     limit = count + K

@@ -31,7 +31,6 @@ runner, the API's single searches).
 from __future__ import annotations
 
 import dataclasses
-
 import os
 
 BASE, DEFAULT_FACTOR = 32, 2
@@ -60,9 +59,10 @@ def bucket(n: int, f: int | None = None) -> int:
 def exec_config(domain, cfg):
     """``cfg`` with its budget replaced by the capacities of its bucket. Keeps the exact
     capacity (no sharing) where the bucket's tree would not fit the hash key space
-    ((N + 1) * A * O < 2^31, :func:`airec_jax.tree.check_key_space`)."""
+    (:func:`airec_jax.preflight.max_simulations`)."""
+    from airec_jax.preflight import max_simulations
     n_cap = bucket(cfg.num_simulations)
-    if (n_cap + 1) * domain.num_actions * domain.num_obs >= 2 ** 31:
+    if n_cap > max_simulations(domain):
         n_cap = cfg.num_simulations
     return dataclasses.replace(cfg, num_simulations=n_cap, num_particles=bucket(cfg.particles))
 
@@ -92,7 +92,3 @@ def transforms(cfg, knobs):
         return jnp.maximum(1, knobs[PARTICLES] // 16)
     return cfg.num_transforms
 
-
-def exact_knobs(knobs):
-    """``knobs`` without the traced budget (for callers that record or compare them)."""
-    return {k: v for k, v in knobs.items() if k not in (SIMS, PARTICLES)}

@@ -167,10 +167,9 @@ def _compile_only(cells):
 
     import jax
 
-    from airec_jax.runner import compile_cell, enable_compilation_cache, executable_key
+    from airec_jax.runner import compile_cell, executable_key
     from airec_jax.sweep import order_cells
-    enable_compilation_cache()
-    cells = order_cells(cells)
+    cells = order_cells(cells)          # cmd_sweep has turned the compilation cache on
     t_all = time.perf_counter()
     try:
         keys = [executable_key(**c.run_kwargs()) for c in cells]

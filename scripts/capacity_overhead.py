@@ -10,7 +10,6 @@ episodes are bit-identical (they must be).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -19,14 +18,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--domain", default="maintenance")
-    p.add_argument("--setting", default=None)
-    p.add_argument("--planner", default="pomcp")
-    p.add_argument("--sims", type=int, default=1024)
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell, positive_int
+    p = Parser(description=__doc__.splitlines()[0])
+    add_cell_args(p)
+    p.add_argument("--repeats", type=positive_int("repeats"), default=3)
+    add_option_arg(p, "seed")
     args = p.parse_args(argv)
 
     import jax
@@ -34,10 +30,10 @@ def main(argv=None):
 
     from airec_jax import capacity, stream
     from airec_jax.batch import batch_keys
-    from airec_jax.runner import batched_params, build, enable_compilation_cache
+    from airec_jax.runner import batched_params, enable_compilation_cache
 
     enable_compilation_cache()
-    spec, cfg, knobs = build(args.domain, args.setting, args.planner, args.sims, None)
+    spec, cfg, knobs = build_cell(args)
     dom = spec.domain
     params = batched_params(dom, spec.params, args.episodes)
     keys = batch_keys(args.seed, np.arange(args.episodes))

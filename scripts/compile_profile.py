@@ -8,7 +8,6 @@ persistent cache is not used here).
 Prints the lowering and compile seconds, StableHLO and optimised-HLO line counts, the
 number of fusions and computations, and the most frequent StableHLO ops.
 """
-import argparse
 import collections
 import os
 import re
@@ -21,22 +20,19 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--domain", default="maintenance")
-    ap.add_argument("--setting", default=None)
-    ap.add_argument("--planner", default="pomcp")
-    ap.add_argument("--sims", type=int, default=1024)
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--lanes", type=int, default=8)
+    from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell
+    ap = Parser(description=__doc__.splitlines()[0])
+    add_cell_args(ap)
+    add_option_arg(ap, "lanes", default=8)
     args = ap.parse_args(argv)
 
     import numpy as np
 
     from airec_jax import capacity, cpu_rng, stream
     from airec_jax.batch import batch_keys
-    from airec_jax.runner import batched_params, build
+    from airec_jax.runner import batched_params
     cpu_rng.apply()
-    spec, cfg, knobs = build(args.domain, args.setting, args.planner, args.sims, None)
+    spec, cfg, knobs = build_cell(args)
     dom = spec.domain
     cfg, knobs = capacity.shared(dom, cfg, knobs)
     params = batched_params(dom, spec.params, args.episodes)

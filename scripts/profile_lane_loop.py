@@ -30,7 +30,8 @@ import numpy as np  # noqa: E402
 
 from airec_jax import capacity, stream  # noqa: E402
 from airec_jax.batch import batch_keys  # noqa: E402
-from airec_jax.runner import batched_params, build  # noqa: E402
+from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell  # noqa: E402
+from airec_jax.runner import batched_params  # noqa: E402
 
 SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 
@@ -65,20 +66,15 @@ def loop_bodies(comps: dict):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--domain", default="maintenance")
-    ap.add_argument("--setting", default=None)
-    ap.add_argument("--planner", default="pomcp")
-    ap.add_argument("--sims", type=int, default=256)
-    ap.add_argument("--episodes", type=int, default=8)
-    ap.add_argument("--lanes", type=int, default=8)
-    ap.add_argument("--rollout-burst", type=int, default=None)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_cell_args(ap, sims=256, episodes=8)
+    add_option_arg(ap, "lanes", default=8)
+    add_option_arg(ap, "rollout_burst")
     ap.add_argument("--trace", action="store_true",
                     help="also profile one run (keep --sims and --episodes small)")
     args = ap.parse_args()
     opts = {} if args.rollout_burst is None else {"rollout_burst": args.rollout_burst}
-    spec, cfg, knobs = build(args.domain, args.setting, args.planner, args.sims, None, **opts)
+    spec, cfg, knobs = build_cell(args, **opts)
     dom = spec.domain
     cfg, knobs = capacity.shared(dom, cfg, knobs)      # the bucket executable the runner uses
     params = batched_params(dom, spec.params, args.episodes)
