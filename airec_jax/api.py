@@ -34,7 +34,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from airec_jax import registry
+from airec_jax import registry, xla_options
 from airec_jax.domain import DomainSpec
 from airec_jax.options import ConfigError
 from airec_jax.runner import Evaluation, evaluate  # noqa: F401 - the public evaluate
@@ -179,9 +179,9 @@ class Planner:
         self.domain = spec.domain
         self.params = self.domain.make_params(**spec.params)
         self._owner = (self.domain, cfg)
-        self._init = jax.jit(functools.partial(_init_fn, self.domain, cfg))
-        self._plan = jax.jit(functools.partial(_plan_fn, self.domain, cfg))
-        self._update = jax.jit(functools.partial(_update_fn, self.domain, cfg))
+        self._init = xla_options.jit(functools.partial(_init_fn, self.domain, cfg))
+        self._plan = xla_options.jit(functools.partial(_plan_fn, self.domain, cfg))
+        self._update = xla_options.jit(functools.partial(_update_fn, self.domain, cfg))
 
     def __repr__(self):
         c = self.config

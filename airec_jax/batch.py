@@ -9,7 +9,7 @@ import threading
 import jax
 import jax.numpy as jnp
 
-from airec_jax import capacity, stream
+from airec_jax import capacity, stream, xla_options
 from airec_jax.episode import EpisodeResult
 
 
@@ -105,7 +105,7 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
             _EXECUTABLES[sig] = exe                          # most recently used last
     reused = exe is not None
     if not reused:
-        fn = _sharded_fn(domain, exec_cfg, devices, lanes, group) if n > 1 else jax.jit(
+        fn = _sharded_fn(domain, exec_cfg, devices, lanes, group) if n > 1 else xla_options.jit(
             lambda k, p, kn: stream.run_stream.__wrapped__(domain, exec_cfg, k, p, kn,
                                                           lanes, group))
         exe = fn.lower(*avals).compile()
@@ -134,5 +134,5 @@ def _sharded_fn(domain, cfg, devices, lanes, group):
     def local(keys, params, knobs):
         return stream.run_stream.__wrapped__(domain, cfg, keys, params, knobs, lanes, group)
 
-    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(P("batch"), P("batch"), P()),
+    return xla_options.jit(jax.shard_map(local, mesh=mesh, in_specs=(P("batch"), P("batch"), P()),
                                  out_specs=P("batch"), check_vma=False))

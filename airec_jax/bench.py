@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax import belief as belief_lib, lane_search, relevance
+from airec_jax import belief as belief_lib, lane_search, relevance, xla_options
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.lockstep import run_batch_lockstep
 from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
@@ -92,7 +92,7 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
         return out.tree.node_visits[:, 0], out.tree.num_nodes, out.tree.node_visits.sum()
 
     t0 = time.perf_counter()
-    compiled = jax.jit(run).lower(keys, bel, cnt, table).compile()
+    compiled = xla_options.jit(run).lower(keys, bel, cnt, table).compile()
     compile_s = time.perf_counter() - t0
     # A 1024-sim search takes tens of ms, where one timing is mostly noise: repeat it
     # for at least ``min_seconds`` and keep the fastest run.

@@ -13,12 +13,12 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from airec_jax import lane_search
+from airec_jax import lane_search, xla_options
 from airec_jax.episode import (EpisodeResult, init_carry, real_step, real_step_keys,
                                result, search_count)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
+@functools.partial(xla_options.jit, static_argnums=(0, 1))
 def run_batch_lockstep(domain, cfg, keys, params, knobs, env_params=None) -> EpisodeResult:
     """Run len(keys) episodes in lock step. params: pytree with a leading batch axis [B].
 

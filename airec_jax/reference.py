@@ -9,6 +9,7 @@ import functools
 import jax
 
 from airec_jax import search as search_lib
+from airec_jax import xla_options
 from airec_jax.config import PlannerConfig
 from airec_jax.episode import (EpisodeResult, init_carry, real_step, real_step_keys,
                                result, search_count)
@@ -28,7 +29,7 @@ def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult
     return result(jax.lax.while_loop(lambda c: (c.t < T) & ~c.done, body, c0))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
+@functools.partial(xla_options.jit, static_argnums=(0, 1))
 def run_batch_reference(domain, cfg, keys, params, knobs) -> EpisodeResult:
     """vmap of :func:`run_episode`: the readable reference the fast runner must equal."""
     return jax.vmap(lambda k, p: run_episode(domain, cfg, k, p, knobs))(keys, params)

@@ -27,7 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax import lane_search
+from airec_jax import lane_search, xla_options
 from airec_jax.episode import (EpisodeCarry, EpisodeResult, init_carry, real_step,
                                real_step_keys, result, search_count)
 from airec_jax.lane_state import Lane, TreeSet, where_lanes
@@ -137,7 +137,7 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
         next_episode=s.next_episode + jnp.sum(fin).astype(jnp.int32), results=results)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6))
+@functools.partial(xla_options.jit, static_argnums=(0, 1, 5, 6))
 def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> EpisodeResult:
     """Play len(keys) episodes on ``lanes`` lanes. params: pytree with a leading [E] axis.
 

@@ -7,6 +7,9 @@ persistent cache is not used here).
 
 Prints the lowering and compile seconds, StableHLO and optimised-HLO line counts, the
 number of fusions and computations, and the most frequent StableHLO ops.
+``--compare-emitters`` also compiles with XLA's default (MLIR) CPU fusion emitters, runs
+both executables once and prints their compile and run seconds and whether every output
+is bit-identical (:mod:`airec_jax.xla_options` explains the choice).
 """
 import collections
 import os
@@ -24,6 +27,9 @@ def main(argv=None):
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
     add_option_arg(ap, "lanes", default=8)
+    ap.add_argument("--compare-emitters", action="store_true",
+                    help="also compile with XLA's default CPU fusion emitters; run both "
+                         "once and compare compile seconds, run seconds and results")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -55,7 +61,32 @@ def main(argv=None):
           f"fusions {fusions}, computations {comps}")
     ops = collections.Counter(re.findall(r"stablehlo\.(\w+)", text))
     print("  most frequent ops: " + ", ".join(f"{k} {v}" for k, v in ops.most_common(12)))
+    if args.compare_emitters:
+        _compare_emitters(low, comp, (keys, params, knobs), t2 - t1)
     return 0
+
+
+def _compare_emitters(low, ours, args, ours_s):
+    """Compile ``low`` again with XLA's default options; time one run of each; compare."""
+    import jax
+    import numpy as np
+
+    from airec_jax import xla_options
+    t0 = time.perf_counter()
+    default = low.compile(compiler_options={"xla_cpu_use_fusion_emitters": True})
+    default_s = time.perf_counter() - t0
+    outs, run_s = [], []
+    for exe in (ours, default):
+        t0 = time.perf_counter()
+        outs.append(jax.block_until_ready(exe(*args)))
+        run_s.append(time.perf_counter() - t0)
+    same = all(np.array_equal(np.asarray(a), np.asarray(b))
+               for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1])))
+    print(f"  ours {xla_options.compiler_options() or 'XLA defaults'}: XLA compile "
+          f"{ours_s:.1f} s, run {run_s[0]:.2f} s")
+    print(f"  XLA default emitters: XLA compile {default_s:.1f} s, run {run_s[1]:.2f} s")
+    print(f"  compile ratio ours/default {ours_s / default_s:.2f}, run ratio "
+          f"{run_s[0] / run_s[1]:.2f}; results bit-identical: {same}")
 
 
 if __name__ == "__main__":
