@@ -54,6 +54,7 @@ def test_wave_tree_invariants(domain, W, burst):
     assert int(ts.next_sim.min()) >= N
 
 
+@pytest.mark.slow
 def test_wave_episodes_deterministic_and_batch_independent():
     cfg = PlannerConfig(num_simulations=32, parallel_sims=8)
     p = batched_params(MAINT, {}, 6)

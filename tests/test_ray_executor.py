@@ -42,6 +42,7 @@ def cell_record(out, cell):
         return json.load(f)
 
 
+@pytest.mark.slow
 def test_ray_sweep_matches_local(local_ray, tmp_path):
     local_out, ray_out = tmp_path / "local", tmp_path / "ray"
     sweep.run_sweep(CELLS, str(local_out), progress=False, log=quiet)

@@ -1,5 +1,6 @@
 """Tree invariants, return backups, hash table, determinism and planner sanity."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -122,31 +123,49 @@ def test_episode_determinism_alone_and_in_batch():
     assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
 
 
-@pytest.mark.parametrize("planner", ["pomcp", "rage"])
-def test_lane_search_equals_reference(planner):
-    # The fast runners (lock step, and streaming with any lane count and group size)
-    # must be bit-identical to the sequential reference.
+_EQ_FIELDS = ("discounted_return", "undiscounted_return", "actions", "observations",
+              "rewards", "activity", "steps", "terminal", "belief_empty")
+_slow = pytest.mark.slow
+
+
+@functools.lru_cache(maxsize=None)
+def _reference_run(planner):
     cfg = PlannerConfig(planner=planner, num_simulations=24)
     p = jax.tree.map(lambda x: jnp.broadcast_to(x, (7,)), MAINT.make_params())
     keys, knobs = batch_keys(11, np.arange(7)), make_knobs(MAINT)
-    ref = run_batch_reference(MAINT, cfg, keys, p, knobs)
-    # The lock-step baseline once (RAGE has every code path); the streaming runner with
-    # several lanes in groups, with more lanes than episodes, and (POMCP) with one lane.
-    # rollout_burst only reschedules rollout steps, so it must not change a bit either.
-    runs = {"lockstep": run_batch_lockstep(MAINT, cfg, keys, p, knobs)} \
-        if planner == "rage" else {}
-    schedules = ((3, 2, 3), (9, 1, 8)) + (((1, 1, 1),) if planner == "pomcp" else ())
-    for lanes, group, burst in schedules:
-        c = dataclasses.replace(cfg, rollout_burst=burst)
-        runs[f"stream L={lanes} K={group} burst={burst}"] = run_batch(MAINT, c, keys, p,
-                                                                      knobs, lanes, group)
-    for name, fast in runs.items():
-        for field in ("discounted_return", "undiscounted_return", "actions", "observations",
-                      "rewards", "activity", "steps", "terminal", "belief_empty"):
-            np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
-                                          np.asarray(getattr(ref, field)), err_msg=name)
+    return cfg, keys, p, knobs, run_batch_reference(MAINT, cfg, keys, p, knobs)
 
 
+# The fast runners (lock step, and streaming with any lane count and group size) must be
+# bit-identical to the sequential reference. The lock-step baseline once (RAGE has every
+# code path); the streaming runner with several lanes in groups, with more lanes than
+# episodes, and with one lane; rollout_burst only reschedules rollout steps, so it must
+# not change a bit either. One case runs by default, the rest with -m slow (CI runs both).
+_pomcp, _rage = pytest.mark.xdist_group("eq-pomcp"), pytest.mark.xdist_group("eq-rage")
+
+
+@pytest.mark.parametrize("planner,runner", [       # one worker per planner: one reference
+    pytest.param("pomcp", (3, 2, 3), marks=_pomcp),
+    pytest.param("pomcp", (9, 1, 8), marks=[_slow, _pomcp]),
+    pytest.param("pomcp", (1, 1, 1), marks=[_slow, _pomcp]),
+    pytest.param("rage", "lockstep", marks=[_slow, _rage]),
+    pytest.param("rage", (3, 2, 3), marks=[_slow, _rage]),
+    pytest.param("rage", (9, 1, 8), marks=[_slow, _rage]),
+], ids=lambda v: v if isinstance(v, str) else "L={}-K={}-burst={}".format(*v))
+def test_lane_search_equals_reference(planner, runner):
+    cfg, keys, p, knobs, ref = _reference_run(planner)
+    if runner == "lockstep":
+        fast = run_batch_lockstep(MAINT, cfg, keys, p, knobs)
+    else:
+        lanes, group, burst = runner
+        fast = run_batch(MAINT, dataclasses.replace(cfg, rollout_burst=burst), keys, p,
+                         knobs, lanes, group)
+    for field in _EQ_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                      np.asarray(getattr(ref, field)), err_msg=field)
+
+
+@_slow
 def test_rollout_burst_equals_reference_on_long_rollouts():
     # RockSample's uniform rollouts run for dozens of steps, so bursts end mid-burst,
     # at the depth cap and on the exit; the episodes must still equal the reference.
@@ -185,6 +204,7 @@ def test_pgs_with_everything_off_equals_pomcp():
                                   np.asarray(b.discounted_return))
 
 
+@_slow
 def test_tiger_listens_first_and_wins_on_average():
     # At 1024 sims a fresh tree per step (DOMAINS.md C5.5, no subtree reuse) with
     # c = reward range (110) and the mean-Q final action opens after a single listen too

@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 SCRIPT = r"""
 import json, jax, jax.numpy as jnp, numpy as np
 from airec_jax import registry
@@ -27,6 +29,7 @@ print(json.dumps({"same": same, "device": cell["device"], "returns": cell["episo
 """
 
 
+@pytest.mark.slow
 def test_two_host_devices_match_one():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     p = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
