@@ -4,7 +4,8 @@ The public API (imported lazily, so ``import airec_jax`` stays cheap and imports
 
 * :func:`get_domain` (a registered domain and setting, a :class:`DomainSpec`),
 * :class:`Planner` (``initial_belief`` / ``plan`` / ``update``, one real step at a time),
-* :func:`evaluate` (seeded episodes batched; what ``airec run`` runs),
+* :func:`evaluate` (seeded episodes batched; what ``airec run`` runs), and
+  :func:`evaluate_cells` (several cells as one batch; what ``airec sweep`` runs),
 * :class:`Domain`, :func:`check_domain` (writing a domain: docs/domains.md),
 * :class:`ConfigError` (bad input: a ValueError naming the argument).
 """
@@ -13,6 +14,7 @@ __version__ = "0.1.0"
 _API = {
     "get_domain": "airec_jax.api", "Planner": "airec_jax.api", "Belief": "airec_jax.api",
     "Plan": "airec_jax.api", "evaluate": "airec_jax.api", "Evaluation": "airec_jax.api",
+    "evaluate_cells": "airec_jax.api",
     "Domain": "airec_jax.domain", "DomainSpec": "airec_jax.domain",
     "check_domain": "airec_jax.domain", "DomainCheckError": "airec_jax.domain",
     "ConfigError": "airec_jax.options",

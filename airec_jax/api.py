@@ -15,7 +15,9 @@
   IRE feature revision the episode runner's own (:func:`airec_jax.episode.choose_action`
   and :func:`airec_jax.episode.observe`); both are jitted once per Planner.
 * :func:`evaluate` is :func:`airec_jax.runner.evaluate`: seeded episodes batched, exactly
-  what ``airec run`` and the sweeps play (``airec run --json`` writes its ``summary()``).
+  what ``airec run`` and the sweeps play (``airec run --json`` writes its ``summary()``);
+  :func:`evaluate_cells` plays several cells that differ only in setting, seed or
+  episodes as one batch, each equal to its own ``evaluate``.
 
 The "tree" belief update (the model's convention, the default) builds the next belief from
 the particles the last search stored at root -> action -> observation, and IRE carries its
@@ -37,9 +39,10 @@ import numpy as np
 from airec_jax import registry, xla_options
 from airec_jax.domain import DomainSpec
 from airec_jax.options import ConfigError
-from airec_jax.runner import Evaluation, evaluate  # noqa: F401 - the public evaluate
+from airec_jax.runner import Evaluation, evaluate, evaluate_cells  # noqa: F401 - public
 
-__all__ = ["Belief", "Evaluation", "Plan", "Planner", "evaluate", "get_domain"]
+__all__ = ["Belief", "Evaluation", "Plan", "Planner", "evaluate", "evaluate_cells",
+           "get_domain"]
 
 
 def get_domain(name, setting: Optional[str] = None) -> DomainSpec:

@@ -141,6 +141,10 @@ class Evaluation:
     params: dict
     records: dict = dataclasses.field(repr=False)   # every EpisodeResult field, numpy
     model: Any = dataclasses.field(repr=False, default=None)   # the Domain instance
+    # Cells played in one batch (evaluate_cells): how many, and all their episodes.
+    # wall_seconds and compile_seconds are then the batch's; sims_per_second its rate.
+    batch_cells: int = 1
+    batch_sims: Optional[int] = None        # simulations of the whole batch (None: this)
 
     # The padded per-step traces ([E, T], -1 / 0 after the end), read from the records.
     actions = property(lambda self: self.records["actions"])
@@ -165,7 +169,8 @@ class Evaluation:
             self.episode_steps
         d_mean, d_se = mean_se(disc)
         u_mean, u_se = mean_se(undisc)
-        total_sims = int(steps.sum()) * self.sims
+        total_sims = int(steps.sum()) * self.sims if self.batch_sims is None \
+            else self.batch_sims
         wall = self.wall_seconds
         summary = {
             "domain": self.domain, "setting": self.setting,
@@ -182,6 +187,7 @@ class Evaluation:
             "wall_seconds": wall, "compile_seconds": self.compile_seconds,
             "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
             "lanes_per_device": self.lanes_per_device, "devices": self.devices,
+            "batch_cells": self.batch_cells,
             "config": dataclasses.asdict(self.config), "rollout_burst": self.rollout_burst,
             "knobs": dict(self.knobs), "params": dict(self.params),
             "jax_version": jax.__version__, "device": device_name(),
@@ -218,7 +224,13 @@ def evaluate(domain, setting: str | None = None,
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(keys, params, knobs))
     wall = time.perf_counter() - t0
+    return _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode,
+                       spec, cfg, knobs, res, wall, compile_s, compiled)
 
+
+def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode, spec,
+                cfg, knobs, res, wall, compile_s, compiled, batch_cells=1, batch_sims=None):
+    dom = spec.domain
     return Evaluation(
         domain=registry.display_name(domain), setting=setting_name, planner=planner,
         sims=sims, episodes=episodes, seed=seed, first_episode=first_episode,
@@ -232,7 +244,76 @@ def evaluate(domain, setting: str | None = None,
         config=cfg, rollout_burst=cfg.burst(dom),
         knobs={k: float(v) for k, v in knobs.items()},
         params={k: float(v) for k, v in dom.make_params(**spec.params).items()},
-        records={k: np.asarray(v) for k, v in res.items()}, model=dom)
+        records={k: np.asarray(v) for k, v in res.items()}, model=dom,
+        batch_cells=batch_cells, batch_sims=batch_sims)
+
+
+def batch_signature(domain, setting: str | None = None,
+                    planner: str = OPTIONS["planner"].default,
+                    sims: int = OPTIONS["sims"].default, particles=None, **options):
+    """What cells must share to play in one batch (:func:`evaluate_cells`): the domain
+    instance, the planner config (budget included) and the knob values. Settings (which
+    are domain parameters), seeds and episode ranges may differ: every episode depends
+    only on its own key and parameters. Episodes, seed and first_episode are ignored
+    here. ConfigError on bad input, like ``evaluate``."""
+    for k in ("episodes", "seed", "first_episode", "lanes"):
+        options.pop(k, None)
+    spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
+    return (spec.domain, cfg, tuple(sorted((k, float(v)) for k, v in knobs.items())))
+
+
+def evaluate_cells(requests: list, lanes=None,
+                   log: Optional[Callable[[str], None]] = None) -> list:
+    """Play several cells as one batch of episodes; one :class:`Evaluation` per request,
+    in order, each bit-identical to ``evaluate(**request)`` alone.
+
+    ``requests``: dicts of :func:`evaluate` keyword arguments (domain, setting, planner,
+    sims, episodes, seed, particles, first_episode, planner options) whose
+    :func:`batch_signature` is equal: e.g. the settings of one domain, or several
+    seeds, at one planner and budget. The batch is their episodes side by side, each
+    with its own key (``fold_in(PRNGKey(seed), i)``) and its cell's parameters, so it
+    compiles once for the total episode count and its lanes stay busy across cells."""
+    if not requests:
+        raise ConfigError("evaluate_cells needs at least one request")
+    sigs = [batch_signature(**r) for r in requests]
+    if any(sig != sigs[0] for sig in sigs[1:]):
+        raise ConfigError("evaluate_cells: the requests differ in more than setting, seed "
+                          "and episodes (domain, planner, budget and options must be "
+                          "equal); run them separately")
+    parts = []
+    for r in requests:
+        r = dict(r)
+        args = [r.pop(k, OPTIONS[k].default if k in OPTIONS else None)
+                for k in ("domain", "setting", "planner", "sims", "episodes", "seed",
+                          "particles")]
+        first = r.pop("first_episode", 0)
+        parts.append((args, first, _prepare(*args, first, lanes, r)))
+    spec0, cfg, knobs = parts[0][2][:3]
+    total = sum(args[4] for args, _, _ in parts)
+    preflight.check_spec(spec0, cfg, total, lanes, what="this batch of cells")
+    keys = jnp.concatenate([p[3] for _, _, p in parts])
+    params = jax.tree.map(lambda *x: jnp.concatenate(x), *[p[4] for _, _, p in parts])
+    if log is not None:
+        log(f"compiling (first run of this configuration only) for {len(parts)} cells, "
+            f"{total} episodes")
+    t0 = time.perf_counter()
+    compiled = compile_batch(spec0.domain, cfg, keys, params, knobs, lanes=lanes)
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(compiled(keys, params, knobs))
+    wall = time.perf_counter() - t0
+    batch_sims = int(np.asarray(res.steps).sum()) * int(parts[0][0][3])
+    out, start = [], 0
+    for args, first, (spec, _, _, _, _) in parts:
+        n = args[4]
+        piece = jax.tree.map(lambda x: x[start:start + n], res)
+        start += n
+        domain, setting, planner, sims, episodes, seed, _ = args
+        out.append(_evaluation(domain, _setting_name(domain, setting), planner, sims,
+                               episodes, seed, first, spec,
+                               cfg, knobs, piece, wall, compile_s, compiled,
+                               batch_cells=len(parts), batch_sims=batch_sims))
+    return out
 
 
 def _prepare(domain, setting, planner, sims, episodes, seed, particles, first_episode,

@@ -18,8 +18,10 @@ before any work with one line naming the cells and fields (:class:`CellConflict`
 ``force``: then each old file is kept aside as ``NAME.json.replaced-<time>`` and the cell
 is redone. After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 
-The executor is pluggable: ``run_sweep(cells, out, executor=f)`` where ``f(cell)``
-returns run_cell's summary dict; an executor object with an ``imap(cells)`` method that
+The executor is pluggable. The default, :class:`BatchedLocalExecutor`, plays cells that
+differ only in setting, seed or episodes as one batch; ``run_sweep(cells, out,
+executor=f)`` where ``f(cell)`` returns run_cell's summary dict runs one cell at a time
+(:func:`local_executor`: ``airec sweep --no-batch-cells``); an executor object with an ``imap(cells)`` method that
 yields ``(cell, summary)`` pairs in any order (e.g. a process pool, or
 :class:`airec_jax.ray_executor.RayExecutor` for ``--executor ray``) is used as is.
 """
@@ -48,9 +50,47 @@ from airec_jax.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa:
 
 
 def local_executor(cell: Cell) -> dict:
-    """Run one cell in this process (the default executor)."""
+    """Run one cell in this process, in its own batch (``airec sweep --no-batch-cells``)."""
     from airec_jax.runner import run_cell
     return run_cell(**cell.run_kwargs())
+
+
+class BatchedLocalExecutor:
+    """The default executor: cells that differ only in setting, seed or episode range
+    (equal :func:`airec_jax.runner.batch_signature`: domain, planner, budget, options)
+    play as one batch in this process, each bit-identical to its own run
+    (:func:`airec_jax.runner.evaluate_cells`); their files are written when the batch
+    ends, so a kill mid-batch loses that batch's cells only. Groups run in the order of
+    their first cell; a group that fails (or whose combined batch the preflight refuses)
+    is retried cell by cell, so each cell reports its own error."""
+
+    def imap(self, cells):
+        from airec_jax.runner import batch_signature
+        groups: dict = {}
+        for c in cells:
+            try:
+                sig = batch_signature(**c.run_kwargs())
+            except Exception:  # noqa: BLE001 - run alone, where it reports its error
+                sig = ("alone", c.name)
+            groups.setdefault(sig, []).append(c)
+        for group in groups.values():
+            yield from self._run(group)
+
+    @staticmethod
+    def _run(group):
+        from airec_jax.runner import evaluate_cells
+        if len(group) > 1:
+            try:
+                evals = evaluate_cells([c.run_kwargs() for c in group])
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception:  # noqa: BLE001 - retried cell by cell below
+                evals = None
+            if evals is not None:
+                for c, ev in zip(group, evals):
+                    yield c, ev.summary()
+                return
+        yield from _sequential(local_executor, group)
 
 
 @contextlib.contextmanager
@@ -110,9 +150,11 @@ class _Eta:
         self.rate = {}          # domain -> [wall seconds, work]
 
     def add(self, cell, summary):
-        self.compile.append(float(summary.get("compile_seconds", 0.0)))
+        # A cell of a batch of n cells carries the batch's seconds: count 1/n of them.
+        share = 1.0 / max(int(summary.get("batch_cells", 1)), 1)
+        self.compile.append(share * float(summary.get("compile_seconds", 0.0)))
         w = self.rate.setdefault(cell.domain, [0.0, 0])
-        w[0] += float(summary.get("wall_seconds", 0.0))
+        w[0] += share * float(summary.get("wall_seconds", 0.0))
         w[1] += cell.work
 
     def remaining(self, cells) -> Optional[float]:
@@ -127,6 +169,11 @@ class _Eta:
             w, n = self.rate.get(c.domain, (None, 0))
             t += comp + (w / n if n else default) * c.work
         return t
+
+
+def batch_note(rec) -> str:
+    n = int(rec.get("batch_cells", 1))
+    return f"batch of {n} cells: " if n > 1 else ""
 
 
 def _fmt_seconds(s):
@@ -197,8 +244,8 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
               log: Callable = print, force: bool = False) -> dict:
     """Run every cell not already finished in ``out``; returns {cell name: summary}.
 
-    executor: ``f(cell) -> summary`` (default :func:`local_executor`), or an object with
-    ``imap(cells)`` yielding ``(cell, summary)`` pairs as they finish. Cells that raise
+    executor: ``f(cell) -> summary``, or an object with ``imap(cells)`` yielding
+    ``(cell, summary)`` pairs as they finish (default :class:`BatchedLocalExecutor`). Cells that raise
     are reported and skipped; a :class:`SweepFailed` listing them is raised at the end.
     A pending cell with ``first_episode`` > 0 is a part: its summary covers episodes
     first_episode.. only and is merged with the finished record. ``force``: replace
@@ -207,7 +254,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     from tqdm import tqdm
 
     cells = order_cells(cells)
-    executor = local_executor if executor is None else executor
+    executor = BatchedLocalExecutor() if executor is None else executor
     command = shlex.join(sys.argv) if command is None else command
     chash = config_hash(config) if config is not None else None
     results, failed = {}, []
@@ -269,7 +316,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                 bar.write(f"done {cell.name}: discounted return "
                           f"{rec['discounted_return_mean']:.3f} +- "
                           f"{rec['discounted_return_se']:.3f} "
-                          f"({rec['wall_seconds']:.1f} s run, "
+                          f"({batch_note(rec)}{rec['wall_seconds']:.1f} s run, "
                           f"{rec['compile_seconds']:.1f} s compile)")
                 nxt = f", next {remaining[0].name}" if remaining else ""
                 bar.set_postfix_str(f"{episodes_done / elapsed:.2f} episodes/s, "

@@ -51,6 +51,11 @@ def add_commands(sub):
                         "seed, options or fewer episodes) instead of refusing; each old "
                         "file is kept as NAME.json.replaced-<time>")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-batch-cells", action="store_true",
+                   help="--executor local: run every cell in its own batch (default: "
+                        "cells that differ only in setting, seed or episodes play as one "
+                        "batch, each bit-identical to its own run, their files written "
+                        "when the batch ends)")
     p.add_argument("--executor", default="local",
                    help=f"where cells run: {', '.join(EXECUTORS)} (default local: one "
                         "after another in this process; ray: one Ray task per cell, "
@@ -82,7 +87,12 @@ def make_executor(args, create=True):
                           f"{', '.join(EXECUTORS)}")
     if address is not None and name != "ray":
         raise ConfigError("--ray-address applies to --executor ray")
-    if name == "local" or not create:
+    if getattr(args, "no_batch_cells", False) and name != "local":
+        raise ConfigError("--no-batch-cells applies to --executor local")
+    if name == "local":
+        from airec_jax import sweep
+        return sweep.local_executor if getattr(args, "no_batch_cells", False) else None
+    if not create:
         return None
     from airec_jax.ray_executor import RayExecutor
     return RayExecutor(address=address)

@@ -105,6 +105,7 @@ def test_bad_num_cpus_per_task(bad):
 @pytest.mark.parametrize("extra, words", [
     (["--executor", "bogus"], ["--executor", "'bogus'", "allowed: local, ray"]),
     (["--ray-address", "auto"], ["--ray-address", "--executor ray"]),
+    (["--executor", "ray", "--no-batch-cells"], ["--no-batch-cells", "--executor local"]),
 ])
 def test_cli_rejects_bad_executor_args(tmp_path, extra, words):
     config = tmp_path / "tiger.toml"
