@@ -108,18 +108,24 @@ def _run(domain, cfg, seed, idx):
     return run_batch(domain, cfg, batch_keys(seed, idx), params, make_knobs(domain))
 
 
+# The tests below play Maintenance POMCP at 16 sims in batches of 8 (one executable, on
+# one worker) wherever their point allows.
+_maint16 = pytest.mark.xdist_group("maintenance-16")
+
+
+@_maint16
 def test_episode_determinism_alone_and_in_batch():
     cfg = PlannerConfig(num_simulations=16)
-    batch = _run(MAINT, cfg, 3, np.arange(100))
-    again = _run(MAINT, cfg, 3, np.arange(100))
-    alone = _run(MAINT, cfg, 3, np.array([37]))
+    batch = _run(MAINT, cfg, 3, np.arange(8))
+    again = _run(MAINT, cfg, 3, np.arange(8))
+    alone = _run(MAINT, cfg, 3, np.array([5]))
     for field in ("discounted_return", "actions", "observations", "rewards", "activity",
                   "steps"):
         a, b = np.asarray(getattr(batch, field)), np.asarray(getattr(again, field))
         np.testing.assert_array_equal(a, b)
-        np.testing.assert_array_equal(a[37], np.asarray(getattr(alone, field))[0])
+        np.testing.assert_array_equal(a[5], np.asarray(getattr(alone, field))[0])
     # Different seeds give different episodes.
-    other = _run(MAINT, cfg, 4, np.arange(100))
+    other = _run(MAINT, cfg, 4, np.arange(8))
     assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
 
 
@@ -182,6 +188,7 @@ def test_rollout_burst_equals_reference_on_long_rollouts():
                                           err_msg=f"burst={burst}")
 
 
+@_maint16
 def test_trace_is_consistent_with_returns():
     cfg = PlannerConfig(num_simulations=16)
     res = _run(MAINT, cfg, 0, np.arange(8))
@@ -195,10 +202,11 @@ def test_trace_is_consistent_with_returns():
         assert np.all(np.asarray(res.activity[i])[:n] >= 0)
 
 
+@_maint16
 def test_pgs_with_everything_off_equals_pomcp():
-    a = _run(MAINT, PlannerConfig(planner="pomcp", num_simulations=16), 0, np.arange(4))
+    a = _run(MAINT, PlannerConfig(planner="pomcp", num_simulations=16), 0, np.arange(8))
     b = _run(MAINT, PlannerConfig(planner="pgs", num_simulations=16, shaping=False,
-                                  pgs_rollout=False), 0, np.arange(4))
+                                  pgs_rollout=False), 0, np.arange(8))
     np.testing.assert_array_equal(np.asarray(a.actions), np.asarray(b.actions))
     np.testing.assert_array_equal(np.asarray(a.discounted_return),
                                   np.asarray(b.discounted_return))
