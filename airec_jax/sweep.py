@@ -55,6 +55,21 @@ def local_executor(cell: Cell) -> dict:
     return run_cell(**cell.run_kwargs())
 
 
+def batch_groups(cells) -> list:
+    """The cells grouped as :class:`BatchedLocalExecutor` plays them: equal
+    :func:`airec_jax.runner.batch_signature`, in the order of each group's first cell (a
+    cell whose signature cannot be built is a group of its own, to report its error)."""
+    from airec_jax.runner import batch_signature
+    groups: dict = {}
+    for c in cells:
+        try:
+            sig = batch_signature(**c.run_kwargs())
+        except Exception:  # noqa: BLE001 - run alone, where it reports its error
+            sig = ("alone", c.name)
+        groups.setdefault(sig, []).append(c)
+    return list(groups.values())
+
+
 class BatchedLocalExecutor:
     """The default executor: cells that differ only in setting, seed or episode range
     (equal :func:`airec_jax.runner.batch_signature`: domain, planner, budget, options)
@@ -65,15 +80,7 @@ class BatchedLocalExecutor:
     is retried cell by cell, so each cell reports its own error."""
 
     def imap(self, cells):
-        from airec_jax.runner import batch_signature
-        groups: dict = {}
-        for c in cells:
-            try:
-                sig = batch_signature(**c.run_kwargs())
-            except Exception:  # noqa: BLE001 - run alone, where it reports its error
-                sig = ("alone", c.name)
-            groups.setdefault(sig, []).append(c)
-        for group in groups.values():
+        for group in batch_groups(cells):
             yield from self._run(group)
 
     @staticmethod

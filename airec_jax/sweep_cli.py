@@ -43,8 +43,9 @@ def add_commands(sub):
                    help="validate and preflight every cell, list the cells and their "
                         "state; run nothing")
     p.add_argument("--compile-only", action="store_true",
-                   help="compile the executable of every cell without playing (cells of "
-                        "one capacity bucket share one) and report the seconds; with an "
+                   help="compile the executable of every batch the sweep would play "
+                        "(cells of one batch, and batches of one capacity bucket, share "
+                        "one) without playing and report the seconds; with an "
                         "empty AIREC_JAX_CACHE this is the cold compile cost of the sweep")
     p.add_argument("--force", action="store_true",
                    help="redo finished cells made for a different request (another "
@@ -136,7 +137,8 @@ def cmd_sweep(args):
         fail(str(e))
     from airec_jax import sweep
     if args.compile_only:
-        return _compile_only(cells)
+        return _compile_only(cells, batched=getattr(args, "executor", "local") == "local"
+                             and not getattr(args, "no_batch_cells", False))
     if args.dry_run:
         conflicts = []
         for c in cells:
@@ -169,42 +171,56 @@ def cmd_sweep(args):
     return 0
 
 
-def _compile_only(cells):
-    """Compile each distinct executable of the cells, one thread per core (XLA compiles
-    without the GIL), and report one line per cell in run order, then the totals."""
+def _compile_only(cells, batched=True):
+    """Compile each distinct executable the sweep would run, one thread per core (XLA
+    compiles without the GIL), and report one line per cell in run order, then the
+    totals. ``batched``: the cells' batches as the default executor groups them (from an
+    empty folder: every cell's episodes), else one batch per cell."""
     import time
     from concurrent.futures import ThreadPoolExecutor
 
     import jax
 
     from airec_jax.runner import compile_cell, executable_key
-    from airec_jax.sweep import order_cells
+    from airec_jax.sweep import batch_groups, order_cells
     cells = order_cells(cells)          # cmd_sweep has turned the compilation cache on
     t_all = time.perf_counter()
+    groups = batch_groups(cells) if batched else [[c] for c in cells]
+    runs = []                           # (group, run kwargs of its whole batch)
+    for g in groups:
+        kw = dict(g[0].run_kwargs(), episodes=sum(c.episodes - c.first_episode for c in g))
+        kw.pop("first_episode", None)
+        runs.append((g, kw))
     try:
-        keys = [executable_key(**c.run_kwargs()) for c in cells]
+        keys = [executable_key(**kw) for _, kw in runs]
     except ConfigError as e:
         fail(str(e))
     first = {}
-    for c, k in zip(cells, keys):
-        first.setdefault(k, c)
+    for (g, kw), k in zip(runs, keys):
+        first.setdefault(k, (g[0], kw))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
         else (os.cpu_count() or 1)
     jobs = max(1, min(cores, len(first)))
     with ThreadPoolExecutor(jobs) as pool:
-        futures = {k: pool.submit(compile_cell, **c.run_kwargs()) for k, c in first.items()}
+        futures = {k: pool.submit(compile_cell, **kw) for k, (_, kw) in first.items()}
         seconds = 0.0
-        for c, k in zip(cells, keys):
-            if first[k] is c:
-                r = futures[k].result()
-                seconds += r["seconds"]
-                print(f"{c.name:40s} {r['seconds']:7.1f} s  compiled", flush=True)
-            else:
-                print(f"{c.name:40s} {'':9s} shares the executable of {first[k].name}",
-                      flush=True)
-    print(f"{len(first)} executable(s) for {len(cells)} cell(s): {seconds:.1f} s compiling "
-          f"({jobs} at a time), {time.perf_counter() - t_all:.1f} s in all (compilation "
-          f"cache: {jax.config.jax_compilation_cache_dir})")
+        for (g, _), k in zip(runs, keys):
+            for c in g:
+                owner = first[k][0]
+                if c is owner:
+                    r = futures[k].result()
+                    seconds += r["seconds"]
+                    print(f"{c.name:40s} {r['seconds']:7.1f} s  compiled", flush=True)
+                elif c is g[0]:
+                    print(f"{c.name:40s} {'':9s} shares the executable of {owner.name}",
+                          flush=True)
+                else:
+                    print(f"{c.name:40s} {'':9s} plays in one batch with {g[0].name}",
+                          flush=True)
+    print(f"{len(first)} executable(s) for {len(cells)} cell(s) in {len(groups)} "
+          f"batch(es): {seconds:.1f} s compiling ({jobs} at a time), "
+          f"{time.perf_counter() - t_all:.1f} s in all (compilation cache: "
+          f"{jax.config.jax_compilation_cache_dir})")
     return 0
 
 

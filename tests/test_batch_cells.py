@@ -73,3 +73,19 @@ def test_sweep_batches_settings_and_writes_each_cell(tmp_path):
             assert res2[c.name][k] == res[c.name][k], (c.name, k)
         on_disk = sweep.read_cell_file(sweep.cell_path(str(tmp_path), c))[0]
         assert on_disk["episode_returns"] == res[c.name]["episode_returns"]
+
+
+def test_compile_only_compiles_the_batches_the_sweep_plays(capsys):
+    from airec_jax import sweep_cli
+    cells = sweep.prepare({"problem": [{
+        "domain": "tests.test_batch_cells:TwoEarTiger", "settings": ["sharp", "dull"],
+        "planners": ["pomcp"], "sims": [16, 32]}], "episodes": 2, "seed": 0})[0]
+    assert sweep_cli._compile_only(cells) == 0
+    out = capsys.readouterr().out.splitlines()
+    # Two batches (one per budget) of 4 episodes; both budgets in one capacity bucket.
+    assert out[-1].startswith("1 executable(s) for 4 cell(s) in 2 batch(es)"), out
+    assert sum("plays in one batch with" in ln for ln in out) == 2, out
+    assert sum("shares the executable of" in ln for ln in out) == 1, out
+    assert sweep_cli._compile_only(cells, batched=False) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1].startswith("1 executable(s) for 4 cell(s) in 4 batch(es)"), out
