@@ -5,6 +5,11 @@ import pytest
 # Tests compile far more than they play: wide capacity buckets let their small budgets
 # share executables (results do not depend on the bucket; test_capacity pins that).
 os.environ.setdefault("AIREC_CAPACITY_FACTOR", "8")
+# The CLI started as a subprocess uses one JAX CPU device, as the test process does, so a
+# CLI run and an in-process run of the same cell share one executable through the
+# compilation cache (the device-count flag is not part of its key). Tests of sharding
+# set their own device count.
+os.environ.setdefault("AIREC_CPU_DEVICES", "1")
 
 from airec_jax.runner import enable_compilation_cache
 
