@@ -64,6 +64,7 @@ def test_ray_sweep_matches_local(local_ray, tmp_path):
     assert sorted(again) == sorted(res)
 
 
+@pytest.mark.slow
 def test_failed_cell_is_reported_and_the_rest_finishes(local_ray, tmp_path):
     good = CELLS[0]
     bad = sweep.Cell("tiger", "default", "pomcp", 16, EPISODES,
