@@ -114,6 +114,26 @@ def build_cell(args, **options):
         fail(str(e))
 
 
+def bucket_batch(args, lanes=None, **options):
+    """The batch ``airec run`` would play for :func:`add_cell_args`'s cell, on its capacity
+    bucket's executable (seed 0): (domain, cfg, knobs, keys, params, lanes, group), ready
+    for ``stream.run_stream(domain, cfg, keys, params, knobs, lanes, group)``. ``lanes``:
+    at most that many (default: the runner's choice for the episode count)."""
+    import numpy as np
+
+    from airec_jax import capacity, cpu_rng, stream
+    from airec_jax.batch import batch_keys
+    from airec_jax.runner import batched_params
+    cpu_rng.apply()
+    spec, cfg, knobs = build_cell(args, **options)
+    dom = spec.domain
+    cfg, knobs = capacity.shared(dom, cfg, knobs)
+    params = batched_params(dom, spec.params, args.episodes)
+    keys = batch_keys(0, np.arange(args.episodes))
+    lanes = stream.default_lanes(args.episodes) if lanes is None else min(lanes, args.episodes)
+    return dom, cfg, knobs, keys, params, lanes, stream.default_group(lanes)
+
+
 def add_run_args(p):
     """--episodes, --seed, --lanes (the ``run`` options)."""
     for opt in role("run"):

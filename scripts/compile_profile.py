@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell
+    from airec_jax.args import Parser, add_cell_args, add_option_arg, bucket_batch
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
     add_option_arg(ap, "lanes", default=8)
@@ -32,21 +32,10 @@ def main(argv=None):
                          "once and compare compile seconds, run seconds and results")
     args = ap.parse_args(argv)
 
-    import numpy as np
-
-    from airec_jax import capacity, cpu_rng, stream
-    from airec_jax.batch import batch_keys
-    from airec_jax.runner import batched_params
-    cpu_rng.apply()
-    spec, cfg, knobs = build_cell(args)
-    dom = spec.domain
-    cfg, knobs = capacity.shared(dom, cfg, knobs)
-    params = batched_params(dom, spec.params, args.episodes)
-    keys = batch_keys(0, np.arange(args.episodes))
-    lanes = min(args.lanes, args.episodes)
+    from airec_jax import stream
+    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
     t0 = time.perf_counter()
-    low = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes,
-                                  stream.default_group(lanes))
+    low = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group)
     t1 = time.perf_counter()
     text = low.as_text()
     comp = low.compile()

@@ -26,12 +26,9 @@ os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
-import numpy as np  # noqa: E402
 
-from airec_jax import capacity, stream  # noqa: E402
-from airec_jax.batch import batch_keys  # noqa: E402
-from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell  # noqa: E402
-from airec_jax.runner import batched_params  # noqa: E402
+from airec_jax import stream  # noqa: E402
+from airec_jax.args import Parser, add_cell_args, add_option_arg, bucket_batch  # noqa: E402
 
 SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 
@@ -74,13 +71,8 @@ def main():
                     help="also profile one run (keep --sims and --episodes small)")
     args = ap.parse_args()
     opts = {} if args.rollout_burst is None else {"rollout_burst": args.rollout_burst}
-    spec, cfg, knobs = build_cell(args, **opts)
-    dom = spec.domain
-    cfg, knobs = capacity.shared(dom, cfg, knobs)      # the bucket executable the runner uses
-    params = batched_params(dom, spec.params, args.episodes)
-    keys = batch_keys(0, np.arange(args.episodes))
-    lanes = min(args.lanes, args.episodes)
-    group = stream.default_group(lanes)
+    # The bucket executable the runner uses.
+    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes, **opts)
     compiled = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile()
     print(f"{args.domain} {args.planner} sims={args.sims} lanes={lanes} "
           f"rollout_burst={cfg.burst(dom)}: thunks per iteration of each while loop")

@@ -18,27 +18,17 @@ sys.path.insert(0, ROOT)
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, build_cell
+    from airec_jax.args import Parser, add_cell_args, bucket_batch
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
     args = ap.parse_args(argv)
 
     import jax
     import jax.extend
-    import numpy as np
     from jax._src import source_info_util
 
-    from airec_jax import capacity, cpu_rng, stream
-    from airec_jax.batch import batch_keys
-    from airec_jax.runner import batched_params
-    cpu_rng.apply()
-    spec, cfg, knobs = build_cell(args)
-    dom = spec.domain
-    cfg, knobs = capacity.shared(dom, cfg, knobs)
-    params = batched_params(dom, spec.params, args.episodes)
-    keys = batch_keys(0, np.arange(args.episodes))
-    lanes = stream.default_lanes(args.episodes)
-    group = stream.default_group(lanes)
+    from airec_jax import stream
+    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args)
     jaxpr = jax.make_jaxpr(lambda k, p, kn: stream.run_stream.__wrapped__(
         dom, cfg, k, p, kn, lanes, group))(keys, params, knobs)
     by_file, by_fn, steps = collections.Counter(), collections.Counter(), collections.Counter()
