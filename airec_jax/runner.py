@@ -215,17 +215,22 @@ def evaluate(domain, setting: str | None = None,
     setting_name = _setting_name(domain, setting)
     spec, cfg, knobs, keys, params = _prepare(domain, setting, planner, sims, episodes, seed,
                                               particles, first_episode, lanes, options)
-    dom = spec.domain
     if log is not None:
         log("compiling (first run of this configuration only)")
+    res, wall, compile_s, compiled = _play(spec.domain, cfg, keys, params, knobs, lanes)
+    return _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode,
+                       spec, cfg, knobs, res, wall, compile_s, compiled)
+
+
+def _play(dom, cfg, keys, params, knobs, lanes):
+    """Compile (or reuse) the batch's executable and play it: (result, run seconds,
+    compile seconds, the CompiledBatch)."""
     t0 = time.perf_counter()
     compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes)
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = jax.block_until_ready(compiled(keys, params, knobs))
-    wall = time.perf_counter() - t0
-    return _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode,
-                       spec, cfg, knobs, res, wall, compile_s, compiled)
+    return res, time.perf_counter() - t0, compile_s, compiled
 
 
 def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode, spec,
@@ -258,7 +263,10 @@ def batch_signature(domain, setting: str | None = None,
     here. ConfigError on bad input, like ``evaluate``."""
     for k in ("episodes", "seed", "first_episode", "lanes"):
         options.pop(k, None)
-    spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
+    return _signature(*build(domain, setting, planner, sims, particles, **options))
+
+
+def _signature(spec, cfg, knobs):
     return (spec.domain, cfg, tuple(sorted((k, float(v)) for k, v in knobs.items())))
 
 
@@ -275,11 +283,6 @@ def evaluate_cells(requests: list, lanes=None,
     compiles once for the total episode count and its lanes stay busy across cells."""
     if not requests:
         raise ConfigError("evaluate_cells needs at least one request")
-    sigs = [batch_signature(**r) for r in requests]
-    if any(sig != sigs[0] for sig in sigs[1:]):
-        raise ConfigError("evaluate_cells: the requests differ in more than setting, seed "
-                          "and episodes (domain, planner, budget and options must be "
-                          "equal); run them separately")
     parts = []
     for r in requests:
         r = dict(r)
@@ -288,6 +291,11 @@ def evaluate_cells(requests: list, lanes=None,
                           "particles")]
         first = r.pop("first_episode", 0)
         parts.append((args, first, _prepare(*args, first, lanes, r)))
+    sigs = [_signature(*p[:3]) for _, _, p in parts]
+    if any(sig != sigs[0] for sig in sigs[1:]):
+        raise ConfigError("evaluate_cells: the requests differ in more than setting, seed "
+                          "and episodes (domain, planner, budget and options must be "
+                          "equal); run them separately")
     spec0, cfg, knobs = parts[0][2][:3]
     total = sum(args[4] for args, _, _ in parts)
     preflight.check_spec(spec0, cfg, total, lanes, what="this batch of cells")
@@ -296,12 +304,7 @@ def evaluate_cells(requests: list, lanes=None,
     if log is not None:
         log(f"compiling (first run of this configuration only) for {len(parts)} cells, "
             f"{total} episodes")
-    t0 = time.perf_counter()
-    compiled = compile_batch(spec0.domain, cfg, keys, params, knobs, lanes=lanes)
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = jax.block_until_ready(compiled(keys, params, knobs))
-    wall = time.perf_counter() - t0
+    res, wall, compile_s, compiled = _play(spec0.domain, cfg, keys, params, knobs, lanes)
     batch_sims = int(np.asarray(res.steps).sum()) * int(parts[0][0][3])
     out, start = [], 0
     for args, first, (spec, _, _, _, _) in parts:

@@ -21,8 +21,8 @@ is redone. After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 The executor is pluggable. The default, :class:`BatchedLocalExecutor`, plays cells that
 differ only in setting, seed or episodes as one batch; ``run_sweep(cells, out,
 executor=f)`` where ``f(cell)`` returns run_cell's summary dict runs one cell at a time
-(:func:`local_executor`: ``airec sweep --no-batch-cells``); an executor object with an ``imap(cells)`` method that
-yields ``(cell, summary)`` pairs in any order (e.g. a process pool, or
+(:func:`local_executor`: ``airec sweep --no-batch-cells``); an executor object with an
+``imap(cells)`` method that yields ``(cell, summary)`` pairs in any order (e.g. a process pool, or
 :class:`airec_jax.ray_executor.RayExecutor` for ``--executor ray``) is used as is.
 """
 from __future__ import annotations
@@ -252,8 +252,8 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     """Run every cell not already finished in ``out``; returns {cell name: summary}.
 
     executor: ``f(cell) -> summary``, or an object with ``imap(cells)`` yielding
-    ``(cell, summary)`` pairs as they finish (default :class:`BatchedLocalExecutor`). Cells that raise
-    are reported and skipped; a :class:`SweepFailed` listing them is raised at the end.
+    ``(cell, summary)`` pairs as they finish (default :class:`BatchedLocalExecutor`).
+    Cells that raise are reported and skipped; a :class:`SweepFailed` listing them is raised at the end.
     A pending cell with ``first_episode`` > 0 is a part: its summary covers episodes
     first_episode.. only and is merged with the finished record. ``force``: replace
     cells made for another request (see the module docstring) instead of refusing.
