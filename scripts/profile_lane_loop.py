@@ -1,12 +1,15 @@
 #!/usr/bin/env python3
 """Where the time of the streaming runner goes (issue #5): XLA thunks per loop iteration.
 
-On a CPU the lane loop is dispatch-bound: every iteration runs one XLA thunk per fusion,
-copy, scatter or nested loop, and with a few lanes per device each thunk does little
-work. This script compiles ``stream.run_stream`` for one domain on one device and prints,
-for every ``while`` loop of the program, how many thunks its body runs per iteration
-(the innermost big one is the lane step), and optionally the hottest thunks of a short
-profiled run (``--trace``; the profiler adds about 1 us per thunk, so read it as ratios).
+On a CPU every iteration of the lane loop runs one XLA thunk per fusion, copy, scatter
+or nested loop. This script compiles ``stream.run_stream`` for one domain on one device
+and prints, for every ``while`` loop of the program, how many thunks its body runs per
+iteration (the innermost big one is the lane step). With ``--trace`` it also times one
+unprofiled run, then profiles one: the hottest thunks, and the traced time by operation
+kind (the last name of each thunk's JAX op_name: select_n, gather, scatter, the RNG...).
+The profiler adds about 1 us per thunk, so read it as ratios; time inside loops that XLA
+compiles into one kernel (scatters, "small calls") is not traced thunk by thunk, which is
+why the traced total can fall short of the wall time.
 
   python3 scripts/profile_lane_loop.py --domain rocksample --rollout-burst 1
   python3 scripts/profile_lane_loop.py --domain maintenance --trace
@@ -20,6 +23,7 @@ import os
 import re
 import sys
 import tempfile
+import time
 
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                            + " --xla_force_host_platform_device_count=1").strip()
@@ -83,6 +87,9 @@ def main():
     if not args.trace:
         return
     jax.block_until_ready(compiled(keys, params, knobs))
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(keys, params, knobs))
+    wall = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as d:
         with jax.profiler.trace(d):
             jax.block_until_ready(compiled(keys, params, knobs))
@@ -93,9 +100,32 @@ def main():
         if e.get("ph") == "X" and not e["name"].startswith(("end:", "$", "ThunkExecutor")):
             tot[e["name"]] += e["dur"]
             cnt[e["name"]] += 1
+    print(f"one run: {wall:.3f} s unprofiled; traced thunks {sum(tot.values()) / 1e6:.3f} s")
     print("hottest thunks (total ms, calls, us per call):")
     for name, t in tot.most_common(25):
         print(f"  {t / 1e3:9.1f} {cnt[name]:8d} {t / cnt[name]:7.2f}  {name[:70]}")
+    kind_of = op_kinds(compiled.as_text())
+    by_kind, thunks = collections.Counter(), collections.defaultdict(set)
+    for name, t in tot.items():
+        by_kind[kind_of.get(name, "(no op_name: copies, tuples)")] += t
+        thunks[kind_of.get(name, "(no op_name: copies, tuples)")].add(name)
+    print("traced time by operation kind (total ms, share, distinct thunks):")
+    total = sum(by_kind.values())
+    for k, t in by_kind.most_common(15):
+        print(f"  {t / 1e3:9.1f} {100 * t / total:5.1f}% {len(thunks[k]):5d}  {k}")
+
+
+def op_kinds(hlo: str) -> dict:
+    """HLO instruction name -> the kind of JAX operation it comes from: "rng" for the
+    threefry key splits and draws, else the last component of its op_name."""
+    kinds = {}
+    for line in hlo.split("\n"):
+        m = re.match(r"^\s*(?:ROOT )?%(\S+) = .*op_name=\"([^\"]+)\"", line)
+        if m:
+            op = m.group(2)
+            rng = any(w in op for w in ("threefry", "random_bits", "randint", "_uniform"))
+            kinds[m.group(1)] = "rng" if rng else re.sub(r"\d+", "", op.split("/")[-1])
+    return kinds
 
 
 if __name__ == "__main__":
