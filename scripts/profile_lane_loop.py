@@ -101,6 +101,10 @@ def main():
             tot[e["name"]] += e["dur"]
             cnt[e["name"]] += 1
     print(f"one run: {wall:.3f} s unprofiled; traced thunks {sum(tot.values()) / 1e6:.3f} s")
+    # The lane step is the most frequent loop body, so its thunks have the most calls.
+    iters = max(cnt.values())
+    print(f"lane loop: {iters} iterations, {1e6 * wall / iters:.0f} us each (unprofiled; "
+          "compare scripts/model_step_cost.py)")
     print("hottest thunks (total ms, calls, us per call):")
     for name, t in tot.most_common(25):
         print(f"  {t / 1e3:9.1f} {cnt[name]:8d} {t / cnt[name]:7.2f}  {name[:70]}")
