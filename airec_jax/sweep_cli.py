@@ -188,7 +188,7 @@ def _compile_only(cells, batched=True):
     groups = batch_groups(cells) if batched else [[c] for c in cells]
     runs = []                           # (group, run kwargs of its whole batch)
     for g in groups:
-        kw = dict(g[0].run_kwargs(), episodes=sum(c.episodes - c.first_episode for c in g))
+        kw = dict(g[0].run_kwargs(), episodes=sum(c.run_kwargs()["episodes"] for c in g))
         kw.pop("first_episode", None)
         runs.append((g, kw))
     try:

@@ -22,6 +22,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from airec_jax import registry, xla_options  # noqa: E402
+from airec_jax.args import Parser, fail, positive_int  # noqa: E402
 
 
 def per_iteration(body, state, iters):
@@ -35,20 +36,17 @@ def per_iteration(body, state, iters):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--domain", default="maintenance",
                     help=f"one of {', '.join(registry.domain_names())}")
     ap.add_argument("--setting", default=None, help="default: the domain's")
-    ap.add_argument("--lanes", type=int, nargs="+", default=[8, 32])
-    ap.add_argument("--iters", type=int, default=20000)
+    ap.add_argument("--lanes", type=positive_int("lanes"), nargs="+", default=[8, 32])
+    ap.add_argument("--iters", type=positive_int("iters"), default=20000)
     args = ap.parse_args()
-    if args.iters < 1 or any(n < 1 for n in args.lanes):
-        ap.error("--iters and --lanes must be positive integers")
     try:
         spec = registry.get(args.domain, args.setting)
     except (ValueError, TypeError) as e:
-        ap.error(str(e))
+        fail(str(e))
     dom = spec.domain
     params = dom.make_params(**spec.params)
     k0 = jax.random.PRNGKey(0)
@@ -71,8 +69,10 @@ def main():
 
         t_step = per_iteration(step, s0, args.iters)
         t_keys = per_iteration(keys_only, s0, args.iters)
+        net = t_step - t_keys
+        model = f"{net:.1f} us" if net > 0 else "below the noise of the keys loop"
         print(f"{args.domain} lanes={L}: step {t_step:.1f} us per iteration, "
-              f"keys alone {t_keys:.1f} us, so the model {t_step - t_keys:.1f} us")
+              f"keys alone {t_keys:.1f} us, so the model {model}")
 
 
 if __name__ == "__main__":

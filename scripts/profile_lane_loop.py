@@ -111,8 +111,9 @@ def main():
     kind_of = op_kinds(compiled.as_text())
     by_kind, thunks = collections.Counter(), collections.defaultdict(set)
     for name, t in tot.items():
-        by_kind[kind_of.get(name, "(no op_name: copies, tuples)")] += t
-        thunks[kind_of.get(name, "(no op_name: copies, tuples)")].add(name)
+        kind = kind_of.get(name, "(no op_name: copies, tuples)")
+        by_kind[kind] += t
+        thunks[kind].add(name)
     print("traced time by operation kind (total ms, share, distinct thunks):")
     total = sum(by_kind.values())
     for k, t in by_kind.most_common(15):

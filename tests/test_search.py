@@ -115,6 +115,9 @@ _maint16 = pytest.mark.xdist_group("maintenance-16")
 
 @_maint16
 def test_episode_determinism_alone_and_in_batch():
+    # 8 episodes fill the 8 default lanes, so none waits in the queue here; episodes drawn
+    # from the queue by a busy lane are checked against the reference by
+    # test_lane_search_equals_reference (3 lanes, 7 episodes, in the default run).
     cfg = PlannerConfig(num_simulations=16)
     batch = _run(MAINT, cfg, 3, np.arange(8))
     again = _run(MAINT, cfg, 3, np.arange(8))
