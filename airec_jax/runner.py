@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax import preflight, registry, traces
+from airec_jax import preflight, registry, traces, xla_flags
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError, check_int
@@ -190,7 +190,7 @@ class Evaluation:
             "batch_cells": self.batch_cells,
             "config": dataclasses.asdict(self.config), "rollout_burst": self.rollout_burst,
             "knobs": dict(self.knobs), "params": dict(self.params),
-            "jax_version": jax.__version__, "device": device_name(),
+            "jax_version": jax.__version__, "xla_loops": xla_flags.describe(), "device": device_name(),
             "git_commit": git_commit(),
             "command": shlex.join(sys.argv),   # the process that made the record
         }

@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """Where the time of the streaming runner goes (issue #5): XLA thunks per loop iteration.
 
+Run it with AIREC_XLA_SMALL_LOOPS=0: with the small-loop flag (airec_jax/xla_flags.py)
+XLA runs each loop as one compiled function, so there are no thunks inside to count.
+
 On a CPU every iteration of the lane loop runs one XLA thunk per fusion, copy, scatter
 or nested loop. This script compiles ``stream.run_stream`` for one domain on one device
 and prints, for every ``while`` loop of the program, how many thunks its body runs per

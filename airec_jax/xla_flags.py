@@ -1,0 +1,93 @@
+"""Process-wide XLA CPU flag: every while loop of a program runs as one compiled kernel.
+
+XLA's CPU runtime runs a program as a sequence of *thunks* (one per fusion, copy, loop),
+dispatched one at a time. A scatter is lowered to a while loop over its updates, so each
+update is a few more thunks, and our lane loop does little work per thunk: at 8 lanes
+the head-only backups alone are 3 scatters x 128 updates x ~4 thunks each iteration, and
+the per-thunk dispatch, not arithmetic, set the time of a search step. XLA hoists a while
+loop whose bytes accessed are below ``xla_cpu_small_while_loop_byte_threshold`` (default
+1024 bytes) into a "small call": one function, emitted in full, with no dispatch inside.
+:data:`THRESHOLD` makes every loop of our programs small (the lane loop, its backups, the
+hash probes, the scatters of the real step), which the benchmark shows as a 1.5-2x
+faster search step on one core (``scripts/small_loops_ab.py`` prints both ways).
+
+Results are bit-identical: the same HLO runs, only its dispatch changes
+(``scripts/verify_cells.py`` on the committed cells; ``tests/test_xla_flags.py``).
+
+The option is a key of ``xla_backend_extra_options``, a map that ``jax.jit``'s
+``compiler_options`` cannot set, so it goes into ``XLA_FLAGS``, which XLA reads once,
+when JAX first starts a backend. :func:`apply` runs on ``import airec_jax`` (before JAX
+is imported by us); it does nothing when JAX's backends are already up (the flag could no
+longer take effect, and JAX's compilation cache keys executables by ``XLA_FLAGS``), when
+the user's ``XLA_FLAGS`` already sets the key, or with ``AIREC_XLA_SMALL_LOOPS=0``. It
+holds for the whole process, the user's own CPU programs included; other keys the user
+put in ``xla_backend_extra_options`` are kept. Other backends ignore the key (XLA passes
+no ``xla_``-prefixed key to LLVM).
+"""
+from __future__ import annotations
+
+import os
+import re
+import sys
+
+KEY = "xla_cpu_small_while_loop_byte_threshold"
+THRESHOLD = 1 << 40          # bytes: larger than any buffer a planner program touches
+ENV_OFF = "AIREC_XLA_SMALL_LOOPS"
+_EXTRA = re.compile(r"--xla_backend_extra_options=(\S*)")
+
+# What apply() did on import: "set", or why not ("off", "user", "late").
+STATE = None
+
+
+def _backends_started() -> bool:
+    bridge = sys.modules.get("jax._src.xla_bridge")
+    return bool(getattr(bridge, "_backends", None))
+
+
+def with_threshold(flags: str, threshold: int = THRESHOLD) -> str | None:
+    """``flags`` (an ``XLA_FLAGS`` string) with :data:`KEY` added to its backend extra
+    options (merged into an existing ``--xla_backend_extra_options``), or None if the key
+    is already there."""
+    m = _EXTRA.search(flags)
+    if m is None:
+        return f"{flags} --xla_backend_extra_options={KEY}={threshold}".strip()
+    items = [kv for kv in m.group(1).split(",") if kv]
+    if any(kv.split("=", 1)[0] == KEY for kv in items):
+        return None
+    merged = ",".join(items + [f"{KEY}={threshold}"])
+    return flags[:m.start(1)] + merged + flags[m.end(1):]
+
+
+def apply() -> str:
+    """Put the small-loop threshold into ``XLA_FLAGS`` if it can still take effect.
+    Returns (and records in :data:`STATE`) "set", "off", "user" or "late"."""
+    global STATE
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get(ENV_OFF, "1") == "0":
+        STATE = "off"
+    elif _backends_started():
+        STATE = "late"
+    else:
+        new = with_threshold(flags)
+        if new is None:
+            STATE = "user"
+        else:
+            os.environ["XLA_FLAGS"] = new
+            STATE = "set"
+    return STATE
+
+
+def describe() -> str:
+    """One line for benchmark output and provenance: is the threshold in effect?"""
+    flags = os.environ.get("XLA_FLAGS", "")
+    m = _EXTRA.search(flags)
+    value = None
+    if m:
+        for kv in m.group(1).split(","):
+            k, _, v = kv.partition("=")
+            if k == KEY:
+                value = v
+    why = {"set": "set on import", "user": "already in XLA_FLAGS",
+           "late": "not set: JAX's backends were up before airec_jax was imported",
+           "off": f"off ({ENV_OFF}=0)", None: "not applied"}[STATE]
+    return f"{KEY}={value if value is not None else 'XLA default (1024)'} ({why})"

@@ -1,0 +1,104 @@
+#!/usr/bin/env python3
+"""The XLA small-loop flag (airec_jax/xla_flags.py) on and off, on the same cell, same core.
+
+XLA reads its flags once per process, so each side runs in its own subprocess: it
+compiles ``stream.run_stream`` for the cell's batch on one CPU device (no compilation
+cache, so both compile from scratch), times ``--repeats`` runs and keeps the fastest,
+and hashes every output array. The sides alternate ``--rounds`` times. Prints, per side,
+the compile seconds and the fastest run, then the ratio (off / on) and whether the
+outputs are identical.
+
+  python3 scripts/small_loops_ab.py --domain maintenance --planner pomcp --sims 1024 --episodes 32
+  taskset -c 0 python3 scripts/small_loops_ab.py --domain assembly --sims 8192 --episodes 8 --lanes 8
+"""
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+# This process only starts the two sides: keep the flag out of the XLA_FLAGS they inherit.
+USER_FLAGS = os.environ.get("XLA_FLAGS", "")
+if "--child" not in sys.argv:
+    os.environ["AIREC_XLA_SMALL_LOOPS"] = "0"
+
+from airec_jax.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
+                            positive_int)
+
+SIDES = (("off", "0"), ("on", "1"))
+
+
+def child(args):
+    """One side: compile, time, hash; one JSON line on stdout."""
+    import jax
+    import numpy as np
+
+    from airec_jax import stream, xla_flags
+    from airec_jax.args import bucket_batch
+    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
+    t0 = time.perf_counter()
+    compiled = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile()
+    compile_s = time.perf_counter() - t0
+    runs = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(keys, params, knobs))
+        runs.append(time.perf_counter() - t0)
+    h = hashlib.sha1(b"".join(np.asarray(x).tobytes() for x in jax.tree.leaves(out)))
+    print(json.dumps({"compile_s": compile_s, "run_s": min(runs), "hash": h.hexdigest(),
+                      "flag": xla_flags.describe(), "lanes": lanes}))
+
+
+def main():
+    ap = Parser(description=__doc__)
+    add_cell_args(ap, sims=1024, episodes=32)
+    add_option_arg(ap, "lanes", default=None)
+    ap.add_argument("--repeats", type=positive_int("repeats"), default=5, help="timed runs per side")
+    ap.add_argument("--rounds", type=positive_int("rounds"), default=1, help="off/on alternations")
+    ap.add_argument("--child", action="store_true", help=argparse_hidden())
+    args, rest = ap.parse_known_args()
+    if rest:
+        fail(f"unknown arguments {' '.join(rest)}")
+    if args.child:
+        return child(args)
+    from airec_jax import xla_flags
+    if xla_flags.KEY in USER_FLAGS:
+        fail(f"XLA_FLAGS already sets {xla_flags.KEY}: unset it to compare both sides")
+    from airec_jax.args import build_cell
+    build_cell(args)                    # bad input fails here, in one line
+    argv = sys.argv[1:]
+    best = {}
+    for r in range(args.rounds):
+        for side, value in SIDES:
+            env = dict(os.environ, AIREC_XLA_SMALL_LOOPS=value, XLA_FLAGS=(
+                USER_FLAGS + " --xla_force_host_platform_device_count=1").strip())
+            p = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", *argv],
+                               env=env, capture_output=True, text=True)
+            if p.returncode:
+                sys.stderr.write(p.stderr)
+                fail(f"the {side} side failed (exit {p.returncode})")
+            res = json.loads(p.stdout.strip().splitlines()[-1])
+            print(f"round {r + 1} {side:3}: compile {res['compile_s']:6.1f} s, run "
+                  f"{res['run_s']:7.3f} s (fastest of {args.repeats}), {res['lanes']} lanes; "
+                  f"{res['flag']}", flush=True)
+            prev = best.get(side)
+            if prev is None or res["run_s"] < prev["run_s"]:
+                best[side] = res
+    off, on = best["off"], best["on"]
+    print(f"{args.domain} {args.planner} {args.sims} sims, {args.episodes} episodes: "
+          f"off {off['run_s']:.3f} s, on {on['run_s']:.3f} s, off/on {off['run_s'] / on['run_s']:.2f}; "
+          f"outputs {'IDENTICAL' if off['hash'] == on['hash'] else 'DIFFERENT'}")
+    if off["hash"] != on["hash"]:
+        sys.exit(1)
+
+
+def argparse_hidden():
+    import argparse
+    return argparse.SUPPRESS
+
+
+if __name__ == "__main__":
+    main()
