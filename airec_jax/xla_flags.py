@@ -8,8 +8,8 @@ the per-thunk dispatch, not arithmetic, set the time of a search step. XLA hoist
 loop whose bytes accessed are below ``xla_cpu_small_while_loop_byte_threshold`` (default
 1024 bytes) into a "small call": one function, emitted in full, with no dispatch inside.
 :data:`THRESHOLD` makes every loop of our programs small (the lane loop, its backups, the
-hash probes, the scatters of the real step), which the benchmark shows as a 1.5-2x
-faster search step on one core (``scripts/small_loops_ab.py`` prints both ways).
+hash probes, the scatters of the real step): 1.2-2.1x faster runs on one core at 1024
+sims (``scripts/small_loops_ab.py`` prints both ways; README, Benchmarks).
 
 Results are bit-identical: the same HLO runs, only its dispatch changes
 (``scripts/verify_cells.py`` on the committed cells; ``tests/test_xla_flags.py``).
