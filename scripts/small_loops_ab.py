@@ -10,6 +10,7 @@ outputs are identical.
 
   python3 scripts/small_loops_ab.py --domain maintenance --planner pomcp --sims 1024 --episodes 32
   taskset -c 0 python3 scripts/small_loops_ab.py --domain assembly --sims 8192 --episodes 8 --lanes 8
+  python3 scripts/small_loops_ab.py --domain maintenance --planner rage --threshold 100000
 """
 import hashlib
 import json
@@ -58,6 +59,8 @@ def main():
     add_option_arg(ap, "lanes", default=None)
     ap.add_argument("--repeats", type=positive_int("repeats"), default=5, help="timed runs per side")
     ap.add_argument("--rounds", type=positive_int("rounds"), default=1, help="off/on alternations")
+    ap.add_argument("--threshold", type=positive_int("threshold"), default=None,
+                    help="bytes for the 'on' side (default: airec_jax.xla_flags.THRESHOLD)")
     ap.add_argument("--child", action="store_true", help=argparse_hidden())
     args, rest = ap.parse_known_args()
     if rest:
@@ -73,8 +76,10 @@ def main():
     best = {}
     for r in range(args.rounds):
         for side, value in SIDES:
-            env = dict(os.environ, AIREC_XLA_SMALL_LOOPS=value, XLA_FLAGS=(
-                USER_FLAGS + " --xla_force_host_platform_device_count=1").strip())
+            flags = (USER_FLAGS + " --xla_force_host_platform_device_count=1").strip()
+            if side == "on" and args.threshold is not None:
+                flags = xla_flags.with_threshold(flags, args.threshold)
+            env = dict(os.environ, AIREC_XLA_SMALL_LOOPS=value, XLA_FLAGS=flags)
             p = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", *argv],
                                env=env, capture_output=True, text=True)
             if p.returncode:
