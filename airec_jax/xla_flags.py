@@ -19,7 +19,8 @@ The option is a key of ``xla_backend_extra_options``, a map that ``jax.jit``'s
 when JAX first starts a backend. :func:`apply` runs on ``import airec_jax`` (before JAX
 is imported by us); it does nothing when JAX's backends are already up (the flag could no
 longer take effect, and JAX's compilation cache keys executables by ``XLA_FLAGS``), when
-the user's ``XLA_FLAGS`` already sets the key, or with ``AIREC_XLA_SMALL_LOOPS=0``. It
+the user's ``XLA_FLAGS`` already sets the key, or with ``AIREC_XLA_SMALL_LOOPS=0`` (which
+also takes out the key as we set it, inherited from a parent process). It
 holds for the whole process, the user's own CPU programs included; other keys the user
 put in ``xla_backend_extra_options`` are kept. Other backends ignore the key (XLA passes
 no ``xla_``-prefixed key to LLVM).
@@ -41,29 +42,55 @@ STATE = None
 
 def _backends_started() -> bool:
     bridge = sys.modules.get("jax._src.xla_bridge")
-    return bool(getattr(bridge, "_backends", None))
+    if bridge is None:
+        return False
+    started = getattr(bridge, "backends_are_initialized", None)
+    return started() if started else bool(getattr(bridge, "_backends", None))
+
+
+def _extra_options(flags: str):
+    """(match, [key=value items]) of the ``--xla_backend_extra_options`` in ``flags``."""
+    m = _EXTRA.search(flags)
+    return m, ([kv for kv in m.group(1).split(",") if kv] if m else [])
+
+
+def _with_items(flags: str, m, items) -> str:
+    """``flags`` with the extra options of match ``m`` replaced by ``items``."""
+    if items:
+        return flags[:m.start(1)] + ",".join(items) + flags[m.end(1):]
+    return " ".join((flags[:m.start()] + flags[m.end():]).split())
 
 
 def with_threshold(flags: str, threshold: int = THRESHOLD) -> str | None:
     """``flags`` (an ``XLA_FLAGS`` string) with :data:`KEY` added to its backend extra
     options (merged into an existing ``--xla_backend_extra_options``), or None if the key
     is already there."""
-    m = _EXTRA.search(flags)
+    m, items = _extra_options(flags)
     if m is None:
         return f"{flags} --xla_backend_extra_options={KEY}={threshold}".strip()
-    items = [kv for kv in m.group(1).split(",") if kv]
     if any(kv.split("=", 1)[0] == KEY for kv in items):
         return None
-    merged = ",".join(items + [f"{KEY}={threshold}"])
-    return flags[:m.start(1)] + merged + flags[m.end(1):]
+    return _with_items(flags, m, items + [f"{KEY}={threshold}"])
+
+
+def without_ours(flags: str) -> str:
+    """``flags`` without the key as :func:`apply` sets it (value :data:`THRESHOLD`), e.g.
+    inherited from a parent process that imported airec_jax; a user's own value stays."""
+    m, items = _extra_options(flags)
+    ours = f"{KEY}={THRESHOLD}"
+    return flags if ours not in items else _with_items(flags, m, [kv for kv in items
+                                                                  if kv != ours])
 
 
 def apply() -> str:
-    """Put the small-loop threshold into ``XLA_FLAGS`` if it can still take effect.
+    """Put the small-loop threshold into ``XLA_FLAGS`` if it can still take effect (with
+    ``AIREC_XLA_SMALL_LOOPS=0``, take ours out: a child process must not inherit it).
     Returns (and records in :data:`STATE`) "set", "off", "user" or "late"."""
     global STATE
     flags = os.environ.get("XLA_FLAGS", "")
     if os.environ.get(ENV_OFF, "1") == "0":
+        if not _backends_started() and without_ours(flags) != flags:
+            os.environ["XLA_FLAGS"] = without_ours(flags)
         STATE = "off"
     elif _backends_started():
         STATE = "late"
@@ -79,14 +106,8 @@ def apply() -> str:
 
 def describe() -> str:
     """One line for benchmark output and provenance: is the threshold in effect?"""
-    flags = os.environ.get("XLA_FLAGS", "")
-    m = _EXTRA.search(flags)
-    value = None
-    if m:
-        for kv in m.group(1).split(","):
-            k, _, v = kv.partition("=")
-            if k == KEY:
-                value = v
+    _, items = _extra_options(os.environ.get("XLA_FLAGS", ""))
+    value = next((kv.split("=", 1)[1] for kv in items if kv.startswith(KEY + "=")), None)
     why = {"set": "set on import", "user": "already in XLA_FLAGS",
            "late": "not set: JAX's backends were up before airec_jax was imported",
            "off": f"off ({ENV_OFF}=0)", None: "not applied"}[STATE]

@@ -12,6 +12,7 @@ outputs are identical.
   taskset -c 0 python3 scripts/small_loops_ab.py --domain assembly --sims 8192 --episodes 8 --lanes 8
   python3 scripts/small_loops_ab.py --domain maintenance --planner rage --threshold 100000
 """
+import argparse
 import hashlib
 import json
 import os
@@ -61,7 +62,7 @@ def main():
     ap.add_argument("--rounds", type=positive_int("rounds"), default=1, help="off/on alternations")
     ap.add_argument("--threshold", type=positive_int("threshold"), default=None,
                     help="bytes for the 'on' side (default: airec_jax.xla_flags.THRESHOLD)")
-    ap.add_argument("--child", action="store_true", help=argparse_hidden())
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args, rest = ap.parse_known_args()
     if rest:
         fail(f"unknown arguments {' '.join(rest)}")
@@ -98,11 +99,6 @@ def main():
           f"outputs {'IDENTICAL' if off['hash'] == on['hash'] else 'DIFFERENT'}")
     if off["hash"] != on["hash"]:
         sys.exit(1)
-
-
-def argparse_hidden():
-    import argparse
-    return argparse.SUPPRESS
 
 
 if __name__ == "__main__":
