@@ -7,9 +7,16 @@ persistent cache is not used here).
 
 Prints the lowering and compile seconds, StableHLO and optimised-HLO line counts, the
 number of fusions and computations, and the most frequent StableHLO ops.
-``--compare-emitters`` also compiles with XLA's default (MLIR) CPU fusion emitters, runs
-both executables once and prints their compile and run seconds and whether every output
-is bit-identical (:mod:`airec_jax.xla_options` explains the choice).
+``--compare KEY=VALUE`` (repeatable) also compiles the program with those compiler options
+in place of ours, runs both executables ``--repeats`` times and prints their compile
+seconds, fastest runs and whether every output is bit-identical
+(:mod:`airec_jax.xla_options` explains our choice). Ours compiles first and pays the
+process's one-time compiler set-up, and compile seconds on a shared machine vary by 20-30 %
+between runs: trust the bit-identity and the run ratio, and compare compile seconds
+across several processes.
+
+  python3 scripts/compile_profile.py --domain maintenance --compare xla_backend_optimization_level=3
+  python3 scripts/compile_profile.py --compare-emitters     # = --compare xla_cpu_use_fusion_emitters=true
 """
 import collections
 import os
@@ -23,14 +30,22 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, add_option_arg, bucket_batch
+    from airec_jax.args import (Parser, add_cell_args, add_option_arg, bucket_batch,
+                                positive_int)
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
     add_option_arg(ap, "lanes", default=8)
+    ap.add_argument("--compare", action="append", default=[], metavar="KEY=VALUE",
+                    type=_option, help="also compile with this XLA compiler option in place "
+                    "of ours (repeatable); run both and compare compile seconds, run "
+                    "seconds and results")
     ap.add_argument("--compare-emitters", action="store_true",
-                    help="also compile with XLA's default CPU fusion emitters; run both "
-                         "once and compare compile seconds, run seconds and results")
+                    help="the same as --compare xla_cpu_use_fusion_emitters=true")
+    ap.add_argument("--repeats", type=positive_int("repeats"), default=1,
+                    help="timed runs of each side (the fastest counts)")
     args = ap.parse_args(argv)
+    if args.compare_emitters:
+        args.compare.append(("xla_cpu_use_fusion_emitters", True))
 
     from airec_jax import stream
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
@@ -50,31 +65,51 @@ def main(argv=None):
           f"fusions {fusions}, computations {comps}")
     ops = collections.Counter(re.findall(r"stablehlo\.(\w+)", text))
     print("  most frequent ops: " + ", ".join(f"{k} {v}" for k, v in ops.most_common(12)))
-    if args.compare_emitters:
-        _compare_emitters(low, comp, (keys, params, knobs), t2 - t1)
+    if args.compare:
+        _compare(low, comp, (keys, params, knobs), t2 - t1, dict(args.compare), args.repeats)
     return 0
 
 
-def _compare_emitters(low, ours, args, ours_s):
-    """Compile ``low`` again with XLA's default options; time one run of each; compare."""
+def _option(text):
+    """``KEY=VALUE`` -> (key, value); true/false and integers become bool and int."""
+    import argparse
+    key, sep, value = text.partition("=")
+    if not sep or not key.startswith("xla_"):
+        raise argparse.ArgumentTypeError(f"expected xla_OPTION=VALUE, got {text!r}")
+    low = value.lower()
+    if low in ("true", "false"):
+        return key, low == "true"
+    try:
+        return key, int(value)
+    except ValueError:
+        return key, value
+
+
+def _compare(low, ours, args, ours_s, overrides, repeats):
+    """Compile ``low`` again with ``overrides`` on top of our options; time both; compare."""
     import jax
     import numpy as np
 
     from airec_jax import xla_options
     t0 = time.perf_counter()
-    default = low.compile(compiler_options={"xla_cpu_use_fusion_emitters": True})
-    default_s = time.perf_counter() - t0
+    other = low.compile(compiler_options=overrides)
+    other_s = time.perf_counter() - t0
     outs, run_s = [], []
-    for exe in (ours, default):
-        t0 = time.perf_counter()
-        outs.append(jax.block_until_ready(exe(*args)))
-        run_s.append(time.perf_counter() - t0)
+    for exe in (ours, other):
+        times = []
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(exe(*args))
+            times.append(time.perf_counter() - t0)
+        outs.append(out)
+        run_s.append(min(times))
     same = all(np.array_equal(np.asarray(a), np.asarray(b))
                for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1])))
-    print(f"  ours {xla_options.compiler_options() or 'XLA defaults'}: XLA compile "
+    other_desc = ", ".join(f"{k}={v}" for k, v in overrides.items())
+    print(f"  ours ({xla_options.compiler_options() or 'XLA defaults'}): XLA compile "
           f"{ours_s:.1f} s, run {run_s[0]:.2f} s")
-    print(f"  XLA default emitters: XLA compile {default_s:.1f} s, run {run_s[1]:.2f} s")
-    print(f"  compile ratio ours/default {ours_s / default_s:.2f}, run ratio "
+    print(f"  with {other_desc}: XLA compile {other_s:.1f} s, run {run_s[1]:.2f} s")
+    print(f"  compile ratio ours/other {ours_s / other_s:.2f}, run ratio "
           f"{run_s[0] / run_s[1]:.2f}; results bit-identical: {same}")
 
 
