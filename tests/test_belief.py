@@ -2,6 +2,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from airec_jax import belief as belief_lib, registry, relevance, search
 from airec_jax.config import PlannerConfig, make_knobs
@@ -57,9 +58,11 @@ def test_transforms_respect_k_and_the_attempt_budget():
     assert int(c) == 0
 
 
+# 4 sims share the bucket of test_search.py's 16-sim batches of 8 (one executable).
+@pytest.mark.xdist_group("maintenance-16")
 def test_empty_belief_fallback_is_counted_and_played_out():
     cfg = PlannerConfig(num_simulations=4)
-    B = 32
+    B = 8
     params = jax.tree.map(lambda x: jnp.broadcast_to(x, (B,)), MAINT.make_params())
     res = run_batch(MAINT, cfg, batch_keys(0, np.arange(B)), params, make_knobs(MAINT))
     empty = np.asarray(res.belief_empty)

@@ -34,8 +34,13 @@ def _search(domain, cfg, B=3, seed=0):
     return run(keys, bel, cnt, table, params)
 
 
-@pytest.mark.parametrize("domain", [MAINT, ASSEMBLY], ids=["maintenance", "assembly"])
-@pytest.mark.parametrize("W,burst", [(4, 1), (16, 3)])
+# Each case compiles its own program (~25 s): two by default, each domain and each wave
+# width once; the other two with -m slow (CI runs both).
+@pytest.mark.parametrize("domain,W,burst", [
+    pytest.param(MAINT, 16, 3, id="16-3-maintenance"),
+    pytest.param(ASSEMBLY, 4, 1, id="4-1-assembly"),
+    pytest.param(MAINT, 4, 1, id="4-1-maintenance", marks=pytest.mark.slow),
+    pytest.param(ASSEMBLY, 16, 3, id="16-3-assembly", marks=pytest.mark.slow)])
 def test_wave_tree_invariants(domain, W, burst):
     N = 48
     ts, outs = _search(domain, PlannerConfig(planner="rage", num_simulations=N,

@@ -41,8 +41,12 @@ def test_hash_insert_and_lookup():
     assert int(t.num_nodes) == len(keys) + 1
 
 
-@pytest.mark.parametrize("domain", [MAINT, TIGER], ids=["maintenance", "tiger"])
-@pytest.mark.parametrize("sims", [1, 2, 7, 64, 300])
+# Each budget compiles its own search (Maintenance ~15 s, Tiger ~5 s): Tiger at all five
+# by default, Maintenance at 1, 7 and 300, and at 2 and 64 with -m slow (CI runs both).
+@pytest.mark.parametrize("domain,sims", [
+    *[pytest.param(TIGER, n, id=f"{n}-tiger") for n in (1, 2, 7, 64, 300)],
+    *[pytest.param(MAINT, n, id=f"{n}-maintenance",
+                   marks=[pytest.mark.slow] if n in (2, 64) else []) for n in (1, 2, 7, 64, 300)]])
 def test_tree_invariants(domain, sims):
     cfg, out = run_search(domain, sims)
     t = out.tree
@@ -114,19 +118,22 @@ _maint16 = pytest.mark.xdist_group("maintenance-16")
 
 
 @_maint16
-def test_episode_determinism_alone_and_in_batch():
+def test_episode_determinism_in_any_batch():
     # 8 episodes fill the 8 default lanes, so none waits in the queue here; episodes drawn
     # from the queue by a busy lane are checked against the reference by
-    # test_lane_search_equals_reference (3 lanes, 7 episodes, in the default run).
+    # test_lane_search_equals_reference (3 lanes, 7 episodes, in the default run), and
+    # an episode alone against the same episode in a larger batch by
+    # test_batch_cells.py. Here episode 5 plays in another lane beside other episodes,
+    # in the same executable (a batch of one would compile another program for 30 s).
     cfg = PlannerConfig(num_simulations=16)
     batch = _run(MAINT, cfg, 3, np.arange(8))
     again = _run(MAINT, cfg, 3, np.arange(8))
-    alone = _run(MAINT, cfg, 3, np.array([5]))
+    moved = _run(MAINT, cfg, 3, np.array([5, 40, 41, 42, 43, 44, 45, 46]))
     for field in ("discounted_return", "actions", "observations", "rewards", "activity",
                   "steps"):
         a, b = np.asarray(getattr(batch, field)), np.asarray(getattr(again, field))
         np.testing.assert_array_equal(a, b)
-        np.testing.assert_array_equal(a[5], np.asarray(getattr(alone, field))[0])
+        np.testing.assert_array_equal(a[5], np.asarray(getattr(moved, field))[0])
     # Different seeds give different episodes.
     other = _run(MAINT, cfg, 4, np.arange(8))
     assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
