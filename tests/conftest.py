@@ -25,3 +25,45 @@ def pytest_xdist_auto_num_workers(config):
 @pytest.fixture(scope="session")
 def repo_root():
     return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+# --compile-report PATH: one JSON line per test (its wall seconds, the XLA compile seconds
+# spent in this process and the functions compiled), to see which tests pay for which
+# programs; `python3 scripts/compile_report.py PATH` sums it up. Compiles in a CLI
+# subprocess are not seen (they count in wall seconds only). Appends, one line at a time,
+# so xdist workers can share the file.
+def pytest_addoption(parser):
+    parser.addoption("--compile-report", metavar="PATH", default=None,
+                     help="append one JSON line per test: wall and XLA compile seconds")
+
+
+def pytest_configure(config):
+    path = config.getoption("--compile-report")
+    if path:
+        config.pluginmanager.register(_CompileReport(path), "airec-compile-report")
+
+
+class _CompileReport:
+    def __init__(self, path):
+        import jax
+        from jax._src import dispatch
+        self.path, self.events, self.t0 = path, [], 0.0
+        event = dispatch.BACKEND_COMPILE_EVENT
+
+        def listener(name, seconds, **kw):
+            if name == event:
+                self.events.append((kw.get("fun_name"), round(seconds, 2)))
+        jax.monitoring.register_event_duration_secs_listener(listener)
+
+    def pytest_runtest_setup(self, item):
+        import time
+        self.events, self.t0 = [], time.time()
+
+    def pytest_runtest_teardown(self, item):
+        import json
+        import time
+        line = json.dumps({"id": item.nodeid, "wall": round(time.time() - self.t0, 2),
+                           "compile": round(sum(s for _, s in self.events), 2),
+                           "compiled": self.events})
+        with open(self.path, "a") as f:
+            f.write(line + "\n")
