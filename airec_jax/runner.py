@@ -66,7 +66,11 @@ def git_commit() -> str:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
                              text=True, timeout=5)
         commit = out.stdout.strip() or "unknown"
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # Changes under results/ are outputs, not the code that made them: a sweep that
+        # writes its cells into a tracked results folder must not mark its own later
+        # cells "-dirty".
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no",
+                                "--", ":/", ":(top,exclude)results"],
                                cwd=here, capture_output=True, text=True, timeout=5).stdout
         return commit + ("-dirty" if dirty.strip() else "")
     except Exception:  # noqa: BLE001

@@ -305,9 +305,9 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                     bar.write(f"FAILED {cell.name}: {type(summary).__name__}: {summary}")
                     bar.update(1)
                     continue
-                part = summary
-                if cell.first_episode:
-                    summary = merge_parts(partial[cell.name], part)
+                finished = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+                part = dict(summary, finished_at=finished)     # the part's own record too
+                summary = merge_parts(partial[cell.name], part) if cell.first_episode else part
                 rec = dict(summary)
                 rec["cell"] = cell.identity()
                 rec["cell_name"] = cell.name
@@ -315,8 +315,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                 rec["config_hash"] = chash
                 rec["command"] = command
                 rec["schema_version"] = SCHEMA_VERSION
-                rec["finished_at"] = datetime.datetime.now().astimezone().isoformat(
-                    timespec="seconds")
+                rec["finished_at"] = finished
                 write_json_atomic(cell_path(out, cell), rec)
                 write_summary_csv(out)
                 results[cell.name] = rec

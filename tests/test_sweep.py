@@ -386,6 +386,8 @@ def test_more_episodes_extend_a_cell_exactly_and_differing_requests_are_refused(
         assert merged[k] == fresh[k], k
     assert [p["episodes"] for p in merged["parts"]] == [4, 4]
     assert merged["wall_seconds"] == sum(p["wall_seconds"] for p in merged["parts"])
+    assert all(p["finished_at"] for p in merged["parts"])        # each part says when
+    assert merged["parts"][-1]["finished_at"] == merged["finished_at"]
     before = snapshot(out)
     for extra, words in ((["--episodes", "2"], ["episodes 8 -> 2"]),
                          (["--seed", "1"], ["seed 0 -> 1"])):
