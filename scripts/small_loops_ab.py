@@ -13,12 +13,8 @@ outputs are identical.
   python3 scripts/small_loops_ab.py --domain maintenance --planner rage --threshold 100000
 """
 import argparse
-import hashlib
-import json
 import os
-import subprocess
 import sys
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -29,29 +25,9 @@ if "--child" not in sys.argv:
 
 from airec_jax.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
                             positive_int)
+from xla_flags_ab import child, run_sides  # noqa: E402  (scripts/, beside this one)
 
 SIDES = (("off", "0"), ("on", "1"))
-
-
-def child(args):
-    """One side: compile, time, hash; one JSON line on stdout."""
-    import jax
-    import numpy as np
-
-    from airec_jax import stream, xla_flags
-    from airec_jax.args import bucket_batch
-    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
-    t0 = time.perf_counter()
-    compiled = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile()
-    compile_s = time.perf_counter() - t0
-    runs = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(keys, params, knobs))
-        runs.append(time.perf_counter() - t0)
-    h = hashlib.sha1(b"".join(np.asarray(x).tobytes() for x in jax.tree.leaves(out)))
-    print(json.dumps({"compile_s": compile_s, "run_s": min(runs), "hash": h.hexdigest(),
-                      "flag": xla_flags.describe(), "lanes": lanes}))
 
 
 def main():
@@ -73,26 +49,13 @@ def main():
         fail(f"XLA_FLAGS already sets {xla_flags.KEY}: unset it to compare both sides")
     from airec_jax.args import build_cell
     build_cell(args)                    # bad input fails here, in one line
-    argv = sys.argv[1:]
-    best = {}
-    for r in range(args.rounds):
-        for side, value in SIDES:
-            flags = (USER_FLAGS + " --xla_force_host_platform_device_count=1").strip()
-            if side == "on" and args.threshold is not None:
-                flags = xla_flags.with_threshold(flags, args.threshold)
-            env = dict(os.environ, AIREC_XLA_SMALL_LOOPS=value, XLA_FLAGS=flags)
-            p = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", *argv],
-                               env=env, capture_output=True, text=True)
-            if p.returncode:
-                sys.stderr.write(p.stderr)
-                fail(f"the {side} side failed (exit {p.returncode})")
-            res = json.loads(p.stdout.strip().splitlines()[-1])
-            print(f"round {r + 1} {side:3}: compile {res['compile_s']:6.1f} s, run "
-                  f"{res['run_s']:7.3f} s (fastest of {args.repeats}), {res['lanes']} lanes; "
-                  f"{res['flag']}", flush=True)
-            prev = best.get(side)
-            if prev is None or res["run_s"] < prev["run_s"]:
-                best[side] = res
+    sides = []
+    for side, value in SIDES:
+        flags = (USER_FLAGS + " --xla_force_host_platform_device_count=1").strip()
+        if side == "on" and args.threshold is not None:
+            flags = xla_flags.with_threshold(flags, args.threshold)
+        sides.append((side, dict(os.environ, AIREC_XLA_SMALL_LOOPS=value, XLA_FLAGS=flags)))
+    best = run_sides(os.path.abspath(__file__), sides, args.rounds, args.repeats)
     off, on = best["off"], best["on"]
     print(f"{args.domain} {args.planner} {args.sims} sims, {args.episodes} episodes: "
           f"off {off['run_s']:.3f} s, on {on['run_s']:.3f} s, off/on {off['run_s'] / on['run_s']:.2f}; "

@@ -36,7 +36,7 @@ def child(args):
     import jax
     import numpy as np
 
-    from airec_jax import stream
+    from airec_jax import stream, xla_flags
     from airec_jax.args import bucket_batch
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
     t0 = time.perf_counter()
@@ -50,7 +50,30 @@ def child(args):
         runs.append(time.perf_counter() - t0)
     h = hashlib.sha1(b"".join(np.asarray(x).tobytes() for x in jax.tree.leaves(out)))
     print(json.dumps({"compile_s": compile_s, "run_s": min(runs), "hash": h.hexdigest(),
-                      "loops": hlo.count(" while("), "hoisted": hlo.count("xla_cpu_small_call")}))
+                      "loops": hlo.count(" while("), "hoisted": hlo.count("xla_cpu_small_call"),
+                      "lanes": lanes, "flag": xla_flags.describe()}))
+
+
+def run_sides(script, sides, rounds, repeats):
+    """Run ``script --child ARGV`` once per side per round, the sides alternating; each
+    side is (name, environment). Prints every run; returns {name: its fastest result}."""
+    best = {}
+    width = max(len(name) for name, _ in sides)
+    for r in range(rounds):
+        for side, env in sides:
+            p = subprocess.run([sys.executable, script, "--child", *sys.argv[1:]], env=env,
+                               capture_output=True, text=True)
+            if p.returncode:
+                sys.stderr.write(p.stderr[-4000:])
+                fail(f"the {side} side failed (exit {p.returncode})")
+            res = json.loads(p.stdout.strip().splitlines()[-1])
+            print(f"round {r + 1} {side:{width}}: compile {res['compile_s']:6.1f} s, run "
+                  f"{res['run_s']:7.3f} s (fastest of {repeats}), {res['lanes']} lanes, "
+                  f"{res['hoisted']}/{res['loops']} loops hoisted; {res['flag']}", flush=True)
+            prev = best.get(side)
+            if prev is None or res["run_s"] < prev["run_s"]:
+                best[side] = res
+    return best
 
 
 def main():
@@ -73,22 +96,9 @@ def main():
     base = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
     sides = (("base", base), ("flags", f"{base} {args.flags}"))
     env0 = {k: v for k, v in os.environ.items() if k != "AIREC_JAX_CACHE"}
-    best = {}
-    for r in range(args.rounds):
-        for side, flags in sides:
-            p = subprocess.run([sys.executable, os.path.abspath(__file__), "--child",
-                                *sys.argv[1:]], env=dict(env0, XLA_FLAGS=flags),
-                               capture_output=True, text=True)
-            if p.returncode:
-                sys.stderr.write(p.stderr[-4000:])
-                fail(f"the {side} side failed (exit {p.returncode})")
-            res = json.loads(p.stdout.strip().splitlines()[-1])
-            print(f"round {r + 1} {side:5}: compile {res['compile_s']:6.1f} s, run "
-                  f"{res['run_s']:7.3f} s (fastest of {args.repeats}), "
-                  f"{res['hoisted']}/{res['loops']} loops hoisted", flush=True)
-            prev = best.get(side)
-            if prev is None or res["run_s"] < prev["run_s"]:
-                best[side] = res
+    best = run_sides(os.path.abspath(__file__),
+                     [(side, dict(env0, XLA_FLAGS=flags)) for side, flags in sides],
+                     args.rounds, args.repeats)
     a, b = best["base"], best["flags"]
     same = a["hash"] == b["hash"]
     print(f"{args.domain} {args.planner} {args.sims} sims, {args.episodes} episodes, with "
