@@ -17,11 +17,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax import belief as belief_lib, lane_search, relevance, xla_flags, xla_options
+from airec_jax import belief as belief_lib, lane_search, relevance, xla_options
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.lockstep import run_batch_lockstep
-from airec_jax.runner import (batched_params, build, device_name, enable_compilation_cache,
-                              git_commit)
+from airec_jax.runner import batched_params, build, enable_compilation_cache, environment
 
 
 def peak_memory_mb() -> float:
@@ -66,8 +65,7 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
         "devices": devices,
         "repeats": repeats, "wall_seconds": best, "compile_seconds": compile_s,
         "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
-        "peak_memory_mb": peak_memory_mb(), "device": device_name(),
-        "jax_version": jax.__version__, "xla_loops": xla_flags.describe(), "git_commit": git_commit(),
+        "peak_memory_mb": peak_memory_mb(), **environment(),
     }
 
 
@@ -110,7 +108,6 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
         "seconds_per_simulation": wall / (sims * episodes),
         "sims_per_second": sims * episodes / wall, "max_nodes": int(nodes.max()),
         "tree_steps_per_simulation": float(tree_steps) / (sims * episodes),
-        "peak_memory_mb": peak_memory_mb(), "device": device_name(),
-        "jax_version": jax.__version__, "xla_loops": xla_flags.describe(), "git_commit": git_commit(),
+        "peak_memory_mb": peak_memory_mb(), **environment(),
     }
 

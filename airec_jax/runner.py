@@ -82,6 +82,13 @@ def device_name() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', d.platform)} x{jax.device_count()}"
 
 
+def environment() -> dict:
+    """Where a record was made (the keys every cell record, benchmark record and sweep
+    provenance carries): JAX version, the small-loop flag, device and code commit."""
+    return {"jax_version": jax.__version__, "xla_loops": xla_flags.describe(),
+            "device": device_name(), "git_commit": git_commit()}
+
+
 def batched_params(dom, overrides, episodes):
     """The domain's parameters with ``overrides``, broadcast to a leading [episodes] axis."""
     params = dom.make_params(**overrides)
@@ -194,8 +201,7 @@ class Evaluation:
             "batch_cells": self.batch_cells,
             "config": dataclasses.asdict(self.config), "rollout_burst": self.rollout_burst,
             "knobs": dict(self.knobs), "params": dict(self.params),
-            "jax_version": jax.__version__, "xla_loops": xla_flags.describe(), "device": device_name(),
-            "git_commit": git_commit(),
+            **environment(),
             "command": shlex.join(sys.argv),   # the process that made the record
         }
         summary["intentions"] = self.intentions

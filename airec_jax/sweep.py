@@ -126,10 +126,7 @@ def _remove_stale_temps(out: str) -> None:
 
 
 def _provenance(out, command, config, cells):
-    from airec_jax.runner import device_name, git_commit
-    import jax
-
-    from airec_jax import xla_flags
+    from airec_jax.runner import environment
     path = os.path.join(out, "provenance.json")
     previous = []
     with contextlib.suppress(Exception):
@@ -142,10 +139,7 @@ def _provenance(out, command, config, cells):
         "config": config,
         "config_hash": config_hash(config) if config is not None else None,
         "cells": [c.name for c in cells],
-        "git_commit": git_commit(),
-        "jax_version": jax.__version__,
-        "xla_loops": xla_flags.describe(),
-        "device": device_name(),
+        **environment(),
         "python": sys.version.split()[0],
         "start_time": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "previous_runs": previous[-20:],
