@@ -95,9 +95,8 @@ def main():
     build_cell(args)                    # bad input fails here, in one line
     base = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
     sides = (("base", base), ("flags", f"{base} {args.flags}"))
-    env0 = {k: v for k, v in os.environ.items() if k != "AIREC_JAX_CACHE"}
     best = run_sides(os.path.abspath(__file__),
-                     [(side, dict(env0, XLA_FLAGS=flags)) for side, flags in sides],
+                     [(side, dict(os.environ, XLA_FLAGS=flags)) for side, flags in sides],
                      args.rounds, args.repeats)
     a, b = best["base"], best["flags"]
     same = a["hash"] == b["hash"]

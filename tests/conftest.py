@@ -1,4 +1,6 @@
+import json
 import os
+import time
 
 import pytest
 
@@ -56,12 +58,9 @@ class _CompileReport:
         jax.monitoring.register_event_duration_secs_listener(listener)
 
     def pytest_runtest_setup(self, item):
-        import time
         self.events, self.t0 = [], time.time()
 
     def pytest_runtest_teardown(self, item):
-        import json
-        import time
         line = json.dumps({"id": item.nodeid, "wall": round(time.time() - self.t0, 2),
                            "compile": round(sum(s for _, s in self.events), 2),
                            "compiled": self.events})
