@@ -1,4 +1,8 @@
 """Shared test utilities: batched random-policy episodes, sample statistics, CLI errors."""
+import contextlib
+import io
+import subprocess
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -42,3 +46,25 @@ def assert_one_line_cli_error(res, words, out):
     for w in words:
         assert w in lines[0], (w, lines[0])
     assert not out.exists(), "the sweep created its results folder before failing"
+
+
+def airec_in_process(*args):
+    """``airec ARGS`` run by this process's interpreter, as a finished
+    ``subprocess.CompletedProcess`` (returncode, stdout, stderr). A CLI subprocess spends
+    ~4.5 s importing JAX before it reads its arguments; bad-input checks that fail before
+    any work need none of it. Each test file that uses this keeps one real subprocess case,
+    so the entry point itself (exit status, stderr) stays covered. An exception other
+    than the CLI's exit propagates: the test fails with its traceback."""
+    from airec_jax import cli
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            cli.main(list(args))
+        except SystemExit as e:                 # as the interpreter reports an exit
+            if e.code is None or isinstance(e.code, int):
+                code = e.code or 0
+            else:
+                err.write(f"{e.code}\n")
+                code = 1
+    return subprocess.CompletedProcess(["airec", *args], code, out.getvalue(), err.getvalue())

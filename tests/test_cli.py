@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+from tests.helpers import airec_in_process
+
 REQUIRED = ["domain", "setting", "planner", "sims", "episodes", "seed",
             "discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
             "undiscounted_return_se", "terminal_fraction", "mean_steps",
@@ -48,11 +50,21 @@ def test_run_json(tmp_path):
     (["--domain", "tiger", "--lanes", "0"], "lanes must be a positive integer"),
 ])
 def test_bad_input_one_line_exit_2(args, needle):
-    p = airec("run", *args)
+    # In this process (each check fails before any work); the next test runs the
+    # entry point itself.
+    assert_one_line_exit_2(airec_in_process("run", *args), needle)
+
+
+def test_bad_input_from_the_command_line():
+    assert_one_line_exit_2(airec("run", "--domain", "tiger", "--sims", "0"),
+                           "sims must be a positive integer")
+
+
+def assert_one_line_exit_2(p, needle):
     assert p.returncode == 2, (p.returncode, p.stderr)
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1, p.stderr
-    assert needle in lines[0], lines[0]
+    assert lines[0].startswith("airec") and needle in lines[0], lines[0]
     assert "Traceback" not in p.stderr
 
 

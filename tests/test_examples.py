@@ -10,6 +10,7 @@ import pytest
 
 import airec_jax
 from examples.four_door_tiger import FourDoorTiger
+from tests.helpers import airec_in_process
 
 REF = "examples.four_door_tiger:FourDoorTiger"
 SIMS, EPISODES, SEED = 16, 4, 0
@@ -78,13 +79,18 @@ class Broken(FourDoorTiger):
 '''
 
 
-def test_user_domain_errors_are_one_line(repo_root, tmp_path):
+def test_user_domain_errors_are_one_line(repo_root, tmp_path, monkeypatch):
     (tmp_path / "broken_domain.py").write_text(BROKEN)
     p = airec("run", "--domain", "broken_domain:Broken", "--sims", "8", cwd=tmp_path)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1, p.stderr
     assert "check_domain(broken): step returned observation" in lines[0]
-    p = airec("run", "--domain", "no_such_module:X", cwd=tmp_path)
-    assert p.returncode == 2 and "cannot import module 'no_such_module'" in p.stderr
-    p = airec("run", "--domain", "broken_domain:Nope", cwd=tmp_path)
-    assert p.returncode == 2 and "has no attribute 'Nope'" in p.stderr
+    # The import errors in this process, run from the user's folder (no JAX import to
+    # pay for twice more; the entry point ran above).
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for domain, words in (("no_such_module:X", "cannot import module 'no_such_module'"),
+                          ("broken_domain:Nope", "has no attribute 'Nope'")):
+        p = airec_in_process("run", "--domain", domain)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and words in lines[0], p.stderr

@@ -5,12 +5,11 @@ Skipped when Ray (the optional ``ray`` extra) is not installed. Tiny tiger cells
 """
 import json
 import os
-import subprocess
 import sys
 
 import pytest
 
-from tests.helpers import assert_one_line_cli_error
+from tests.helpers import airec_in_process, assert_one_line_cli_error
 
 ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.xdist_group("ray")     # one local Ray instance, one worker
@@ -19,7 +18,6 @@ from airec_jax import sweep  # noqa: E402
 from airec_jax.config import ConfigError  # noqa: E402
 from airec_jax.ray_executor import INSTALL_HINT, RayExecutor  # noqa: E402
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EPISODES = 4
 CELLS = [sweep.Cell("tiger", "default", "pomcp", s, EPISODES) for s in (8, 16)]
 
@@ -113,7 +111,6 @@ def test_cli_rejects_bad_executor_args(tmp_path, extra, words):
     config.write_text(f'episodes = {EPISODES}\n[[problem]]\ndomain = "tiger"\n'
                       f'planners = ["pomcp"]\nsims = [8]\n')
     out = tmp_path / "out"
-    res = subprocess.run([sys.executable, "-m", "airec_jax.cli", "sweep", str(config),
-                          "--out", str(out), "--no-progress", *extra],
-                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    # In this process: the checks fail before any work (test_sweep runs the entry point).
+    res = airec_in_process("sweep", str(config), "--out", str(out), "--no-progress", *extra)
     assert_one_line_cli_error(res, words, out)
