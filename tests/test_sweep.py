@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from tests.helpers import assert_one_line_cli_error
+from tests.helpers import airec_in_process, assert_one_line_cli_error
 
 from airec_jax import presets, sweep
 from airec_jax.config import ConfigError
@@ -32,9 +32,12 @@ sims = {TIGER_SIMS}
 NAMES = [f"tiger-default-pomcp-{s}" for s in TIGER_SIMS]
 
 
+def sweep_args(config, out, *extra):
+    return ["sweep", str(config), "--out", str(out), "--no-progress", *extra]
+
+
 def sweep_cmd(config, out, *extra):
-    return [sys.executable, "-m", "airec_jax.cli", "sweep", str(config), "--out", str(out),
-            "--no-progress", *extra]
+    return [sys.executable, "-m", "airec_jax.cli", *sweep_args(config, out, *extra)]
 
 
 def run_sweep_proc(config, out, *extra, timeout=300):
@@ -57,6 +60,11 @@ def snapshot(out):
         with open(path, "rb") as f:
             snap[name] = (os.stat(path).st_mtime_ns, f.read())
     return snap
+
+
+# The tests of this fixture share one worker: a module fixture runs once per worker
+# that needs it, and this one plays a sweep twice.
+_fixture_group = pytest.mark.xdist_group("sweep-killed-and-resumed")
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +97,7 @@ def killed_and_resumed(tmp_path_factory):
 
 
 # ---- (a) SIGKILL mid-sweep, then resume ----------------------------------------------------
+@_fixture_group
 def test_kill_loses_no_finished_cell_and_resume_skips_them(killed_and_resumed):
     r = killed_and_resumed
     before, restart, out = r["before"], r["restart"], r["out"]
@@ -117,16 +126,18 @@ def test_kill_loses_no_finished_cell_and_resume_skips_them(killed_and_resumed):
     assert "sweep" in prov["command"]
 
 
+@_fixture_group
 def test_rerun_of_finished_sweep_does_nothing(killed_and_resumed):
     r = killed_and_resumed
     before = snapshot(r["out"])
-    res = run_sweep_proc(r["config"], r["out"], "--dry-run")
+    res = airec_in_process(*sweep_args(r["config"], r["out"], "--dry-run"))
     assert res.returncode == 0, res.stderr
     assert res.stdout.count(" done") == len(NAMES)
     assert snapshot(r["out"]) == before
 
 
 # ---- (b) a truncated cell file is detected and recomputed ----------------------------------
+@_fixture_group
 def test_truncated_cell_is_detected_and_recomputed(killed_and_resumed, tmp_path):
     src = killed_and_resumed["out"]
     out = tmp_path / "out"
@@ -166,13 +177,17 @@ BAD_CONFIGS = {
 }
 
 
-@pytest.mark.parametrize("case", ["unknown_key", "bad_budget", "unknown_domain"])
-def test_invalid_config_cli_fails_before_work(case, tmp_path):
+@pytest.mark.parametrize("case, in_process", [("unknown_key", False), ("bad_budget", True),
+                                              ("unknown_domain", True)])
+def test_invalid_config_cli_fails_before_work(case, in_process, tmp_path):
+    # One case through the entry point; the others in this process (they fail before
+    # any work, so a subprocess would only add its JAX import).
     text, words = BAD_CONFIGS[case]
     config = tmp_path / "bad.toml"
     config.write_text(text)
     out = tmp_path / "out"
-    res = run_sweep_proc(config, out, timeout=120)
+    res = (airec_in_process(*sweep_args(config, out)) if in_process
+           else run_sweep_proc(config, out, timeout=120))
     assert_one_line_cli_error(res, words, out)
     assert "done" not in res.stdout
 
@@ -223,6 +238,7 @@ def test_validate_cells_catches_planner_domain_mismatch():
 
 
 # ---- (d) the collected CSV matches the cell files ------------------------------------------
+@_fixture_group
 def test_summary_csv_matches_cell_files(killed_and_resumed):
     out = killed_and_resumed["out"]
     rows = sweep.read_summary_csv(os.path.join(out, "summary.csv"))
@@ -340,30 +356,32 @@ def test_presets():
         assert sweep.load_config(path) == sweep.parse_config(presets.get(name), name)
 
 
-def test_verify_cells_script_reproduces_and_flags_changes(tmp_path):
-    # scripts/verify_cells.py: a fresh cell reproduces exactly; a tampered copy and a
-    # broken file are reported with exit codes 1 and 2.
-    cfg = tmp_path / "one.toml"
-    cfg.write_text(TIGER_TOML.replace(f"sims = {TIGER_SIMS}", "sims = [8]"))
-    out = tmp_path / "out"
-    assert run_sweep_proc(cfg, out).returncode == 0
-    path = cell_files(out)["tiger-default-pomcp-8"]
+@_fixture_group
+def test_verify_cells_script_reproduces_and_flags_changes(killed_and_resumed, tmp_path):
+    # scripts/verify_cells.py on a cell the fixture's sweep wrote: it reproduces exactly,
+    # a tampered copy beside it is DIFFERENT (exit 1), and a broken file among the inputs
+    # stops the script before it plays any (exit 2).
+    path = cell_files(killed_and_resumed["out"])["tiger-default-pomcp-8"]
     script = [sys.executable, os.path.join(REPO, "scripts", "verify_cells.py")]
-    ok = subprocess.run(script + [path], capture_output=True, text=True, timeout=300)
-    assert ok.returncode == 0 and "IDENTICAL" in ok.stdout, ok.stdout + ok.stderr
     rec = json.load(open(path))
     rec["episode_steps"][0] += 1
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(rec))
-    diff = subprocess.run(script + [str(bad)], capture_output=True, text=True, timeout=300)
-    assert diff.returncode == 1 and "DIFFERENT in 1 of 8 episodes" in diff.stdout
+    res = subprocess.run(script + [path, str(bad)], capture_output=True, text=True,
+                         timeout=300)
+    lines = res.stdout.splitlines()
+    assert res.returncode == 1 and len(lines) == 2, res.stdout + res.stderr
+    assert lines[0].startswith("tiger-default-pomcp-8.json: IDENTICAL"), lines[0]
+    assert lines[1].startswith("bad.json: DIFFERENT in 1 of 8 episodes"), lines[1]
     broken = tmp_path / "broken.json"
     broken.write_text("{")
-    err = subprocess.run(script + [str(broken)], capture_output=True, text=True, timeout=300)
-    assert err.returncode == 2 and "corrupt JSON" in err.stderr
+    err = subprocess.run(script + [path, str(broken)], capture_output=True, text=True,
+                         timeout=300)
+    assert err.returncode == 2 and "corrupt JSON" in err.stderr and err.stdout == "", err
 
 
 # ---- issue #13: finished results are never lost, bad input never reaches the work --------
+@_fixture_group
 def test_more_episodes_extend_a_cell_exactly_and_differing_requests_are_refused(
         killed_and_resumed, tmp_path):
     """4 episodes, then 8: only episodes 4..7 run, and the merged cell equals the fresh
@@ -391,12 +409,12 @@ def test_more_episodes_extend_a_cell_exactly_and_differing_requests_are_refused(
     before = snapshot(out)
     for extra, words in ((["--episodes", "2"], ["episodes 8 -> 2"]),
                          (["--seed", "1"], ["seed 0 -> 1"])):
-        res = run_sweep_proc(config, out, *extra)
+        res = airec_in_process(*sweep_args(config, out, *extra))    # refused: no work
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         for w in [name, "new --out", "--force", *words]:
             assert w in res.stderr, (w, res.stderr)
         assert snapshot(out) == before
-    dry = run_sweep_proc(config, out, "--dry-run")
+    dry = airec_in_process(*sweep_args(config, out, "--dry-run"))
     assert dry.returncode == 0 and f"{name}" in dry.stdout and " done" in dry.stdout
 
 
@@ -424,6 +442,7 @@ def test_unreadable_inputs_are_one_line(tmp_path):
         f"warning: skipped cell file {cell.name}.json: corrupt (not UTF-8)"]
 
 
+@_fixture_group
 def test_closed_stdout_does_not_kill_the_sweep(killed_and_resumed):
     """``airec sweep ... | head -1``: the reader has gone; the command still succeeds."""
     proc = subprocess.Popen(sweep_cmd(killed_and_resumed["config"], killed_and_resumed["out"],
