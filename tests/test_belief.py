@@ -73,6 +73,9 @@ def test_empty_belief_fallback_is_counted_and_played_out():
     assert np.all(done[empty == 1] | (steps[empty == 1] == MAINT.max_steps))
 
 
+# Slow (CI runs it): a program of its own for one assertion; whole episodes with the
+# rejection update also play by default in test_capacity (Maintenance, with the top-up).
+@pytest.mark.slow
 def test_rejection_mode_runs_episodes():
     cfg = PlannerConfig(num_simulations=64, belief_update="rejection")
     B = 8

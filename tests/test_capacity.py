@@ -48,6 +48,7 @@ def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
     for f in FIELDS:
         np.testing.assert_array_equal(np.asarray(got[f]), np.asarray(exact[f]), err_msg=f)
     assert int(np.asarray(exact["reinvigorated"]).sum()) > 0   # the top-up ran
+    assert np.all(np.asarray(exact["steps"]) >= 1)               # whole episodes played
 
     # Another budget of the same buckets runs on the same executable, with its own budget.
     other = compile_batch(MAINT, PlannerConfig(num_simulations=200, num_particles=1000,
@@ -61,9 +62,13 @@ def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
 
 def test_compile_cell_reuses_the_bucket_executable(monkeypatch):
     monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
-    from airec_jax.runner import compile_cell
+    from airec_jax.runner import compile_cell, executable_key
     first = compile_cell("tiger", None, "pomcp", 24, 3, seed=1)
     again = compile_cell("tiger", None, "pomcp", 9, 3, seed=7)      # same bucket (32)
-    other = compile_cell("tiger", None, "pomcp", 40, 3, seed=1)     # the next one (256)
-    assert again["reused"] and not other["reused"]
-    assert isinstance(first["seconds"], float)
+    assert again["reused"] and isinstance(first["seconds"], float)
+    # The next bucket (256) is another executable: its key differs (the key is what
+    # `airec sweep --compile-only` groups cells by; comparing keys compiles nothing).
+    key = executable_key("tiger", None, "pomcp", 24, 3)
+    assert executable_key("tiger", None, "pomcp", 9, 3, seed=7) == key
+    assert executable_key("tiger", None, "pomcp", 40, 3) != key
+    assert executable_key("tiger", None, "pomcp", 24, 4) != key     # another batch shape

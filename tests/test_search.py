@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from airec_jax import belief as belief_lib, registry, relevance, search, tree as tree_lib
+from airec_jax import (belief as belief_lib, capacity, registry, relevance, search,
+                       tree as tree_lib)
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.batch import batch_keys, run_batch
 from airec_jax.lockstep import run_batch_lockstep
@@ -20,12 +21,17 @@ ROCK = registry.get("rocksample", "7x8").domain
 
 
 def run_search(domain, sims, seed=0, **cfg_kw):
+    """One search from the initial belief, compiled as the planner compiles it: at the
+    capacity bucket of ``sims``, the budget traced, so budgets of one bucket share one
+    program (found in the compilation cache by the next test)."""
     cfg = PlannerConfig(num_simulations=sims, **cfg_kw)
-    p, knobs = domain.make_params(), make_knobs(domain)
-    bel, n = belief_lib.initial_belief(domain, cfg, jax.random.PRNGKey(seed), p)
-    f = jax.jit(lambda k: search.search(domain, cfg, knobs, p, k, bel, n,
-                                        relevance.empty_table(domain)))
-    return cfg, f(jax.random.PRNGKey(seed + 1))
+    p = domain.make_params()
+    exec_cfg, knobs = capacity.shared(domain, cfg, make_knobs(domain))
+
+    def one(k, kn):
+        bel, n = belief_lib.initial_belief(domain, exec_cfg, jax.random.PRNGKey(seed), p, kn)
+        return search.search(domain, exec_cfg, kn, p, k, bel, n, relevance.empty_table(domain))
+    return cfg, jax.jit(one)(jax.random.PRNGKey(seed + 1), knobs)
 
 
 def test_hash_insert_and_lookup():
@@ -41,8 +47,9 @@ def test_hash_insert_and_lookup():
     assert int(t.num_nodes) == len(keys) + 1
 
 
-# Each budget compiles its own search (Maintenance ~15 s, Tiger ~5 s): Tiger at all five
-# by default, Maintenance at 1, 7 and 300, and at 2 and 64 with -m slow (CI runs both).
+# Each capacity bucket compiles its own search (Maintenance ~15 s, Tiger ~5 s; with the
+# tests' factor 8: 1-32, 33-256, 257-2048 sims): Tiger at all five budgets by default,
+# Maintenance at 1, 7 and 300, and at 2 and 64 with -m slow (CI runs both).
 @pytest.mark.parametrize("domain,sims", [
     *[pytest.param(TIGER, n, id=f"{n}-tiger") for n in (1, 2, 7, 64, 300)],
     *[pytest.param(MAINT, n, id=f"{n}-maintenance",
