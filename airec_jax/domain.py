@@ -242,7 +242,8 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
             return (s2, done | d), (s, a, s2, z, r, d, jnp.any(lg))
         return jax.lax.scan(body, (state, jnp.bool_(False)), jax.random.split(key, 8))[1]
 
-    out = run("step", jax.vmap(roll), keys, states)
+    rolls = jax.vmap(roll)              # one function object: the rerun below compiles nothing
+    out = run("step", rolls, keys, states)
     s, a, s2, z, r, d, any_legal = out
     expect("step(...) state", s2[0, 0], (S,), "int")
     expect("step(...) obs", z[0, 0], (), "int")
@@ -253,7 +254,7 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     if not bool(jnp.all((z >= 0) & (z < O))):
         bad = int(z[(z < 0) | (z >= O)][0])
         _reject(domain, f"step returned observation {bad}, outside [0, num_obs={O})")
-    again = run("step", jax.vmap(roll), keys, states)
+    again = run("step", rolls, keys, states)
     if not all(bool(jnp.all(x == y)) for x, y in zip(out, again)):
         _reject(domain, "step is not deterministic under a fixed key")
 
