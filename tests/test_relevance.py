@@ -93,27 +93,37 @@ def test_exact_shaping_telescopes():
     assert abs(b2 - want) > 1e-3
 
 
+def _maint_steps(p):
+    """The batch of states after one Maintenance step with a fixed action, jitted (an
+    un-jitted vmap dispatches the step's primitives one by one, each compiling apart)."""
+    return jax.jit(jax.vmap(lambda k, s, a: MAINT.step(k, s, a, p)[0], in_axes=(0, 0, None)))
+
+
 def test_pgs_rollout_picks_an_argmax_candidate():
     p = MAINT.make_params()
     keys = jax.random.split(jax.random.PRNGKey(3), 2000)
-    s0 = jax.vmap(MAINT.init_state, in_axes=(0, None))(keys, p)
+    s0 = jax.jit(jax.vmap(MAINT.init_state, in_axes=(0, None)))(keys, p)
+    step = _maint_steps(p)
     # Walk a few steps so that some tools become needed.
     for t in range(4):
-        s0 = jax.vmap(lambda k, s: MAINT.step(k, s, jnp.int32(0), p)[0])(
-            jax.random.split(jax.random.PRNGKey(10 + t), 2000), s0)
+        s0 = step(jax.random.split(jax.random.PRNGKey(10 + t), 2000), s0, jnp.int32(0))
     ks = jax.random.split(jax.random.PRNGKey(4), 2000)
-    a = jax.vmap(lambda k, s: relevance.pgs_rollout_action(MAINT, k, s, p))(ks, s0)
-    # Recompute the look-ahead scores with the same key split as the policy.
-    look = jax.vmap(lambda k: jax.random.split(k)[0])(ks)
-    scores = jax.vmap(lambda k, s: relevance.pgs_scores(MAINT, k, s, p))(look, s0)
-    cand = jax.vmap(lambda s: MAINT.pgs_candidates(s, p))(s0)
+
+    @jax.jit
+    def policy_and_scores(s):
+        a = jax.vmap(lambda k, x: relevance.pgs_rollout_action(MAINT, k, x, p))(ks, s)
+        # Recompute the look-ahead scores with the same key split as the policy.
+        look = jax.vmap(lambda k: jax.random.split(k)[0])(ks)
+        scores = jax.vmap(lambda k, x: relevance.pgs_scores(MAINT, k, x, p))(look, s)
+        return a, scores, jax.vmap(lambda x: MAINT.pgs_candidates(x, p))(s)
+    a, scores, cand = policy_and_scores(s0)
     best = jnp.max(jnp.where(cand, scores, -jnp.inf), axis=1)
     chosen = jnp.take_along_axis(scores, a[:, None], 1)[:, 0]
     assert bool(jnp.all(chosen == best))
     assert bool(jnp.any(a != 0)), "some look-ahead must find a tool worth bringing"
     # Inactive features are never rolled out.
     s_off = jax.vmap(lambda s: MAINT.apply_features(s, jnp.zeros((6,), bool)))(s0)
-    a_off = jax.vmap(lambda k, s: relevance.pgs_rollout_action(MAINT, k, s, p))(ks, s_off)
+    a_off = policy_and_scores(s_off)[0]
     assert bool(jnp.all(a_off == 0))
 
 
@@ -183,12 +193,11 @@ def test_maintenance_fast_lookahead_has_the_generic_distribution():
     p = MAINT.make_params()
     n = 20000
     keys = jax.random.split(jax.random.PRNGKey(3), n)
-    s = jax.vmap(MAINT.init_state, in_axes=(0, None))(keys, p)
+    s = jax.jit(jax.vmap(MAINT.init_state, in_axes=(0, None)))(keys, p)
+    step = _maint_steps(p)
     for t in range(3):       # some variety: a few perceive steps, then bring the drill
-        s = jax.vmap(lambda k, x: MAINT.step(k, x, jnp.int32(0), p)[0])(
-            jax.random.split(jax.random.PRNGKey(20 + t), n), s)
-    s = jax.vmap(lambda k, x: MAINT.step(k, x, jnp.int32(5), p)[0])(
-        jax.random.split(jax.random.PRNGKey(30), n), s)
+        s = step(jax.random.split(jax.random.PRNGKey(20 + t), n), s, jnp.int32(0))
+    s = step(jax.random.split(jax.random.PRNGKey(30), n), s, jnp.int32(5))
     ks = jax.random.split(jax.random.PRNGKey(4), n)
     fast = jax.jit(jax.vmap(lambda k, x: MAINT.pgs_lookahead(k, x, p)))(ks, s)
     slow = jax.jit(jax.vmap(lambda k, x: Domain.pgs_lookahead(MAINT, k, x, p)))(ks, s)
