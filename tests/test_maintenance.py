@@ -159,10 +159,11 @@ def test_local_move_after_bring_always_accepted_and_q10():
     # A completed particle after a bring: stays DONE, non-terminal, forever (Q10).
     s = make_state(act=M.DONE, pose=M.BOARD, out=M.OUT_NONE, ok=(1, 1), insp=(1, 1))
     keys = jax.random.split(jax.random.PRNGKey(8), 500)
-    s2, ok = jax.vmap(DOM.local_move, in_axes=(0, None, None, None, None))(
+    # jitted: an eager vmap of the step compiles each of its primitives apart (~8 s)
+    s2, ok = jax.jit(jax.vmap(DOM.local_move, in_axes=(0, None, None, None, None)))(
         keys, s, 4, 2, params())
     assert bool(jnp.all(ok)) and bool(jnp.all(s2[:, M.ACT] == M.DONE))
-    _, _, _, d = jax.vmap(DOM.step, in_axes=(0, 0, None, None))(keys, s2, 0, params())
+    _, _, _, d = jax.jit(jax.vmap(DOM.step, in_axes=(0, 0, None, None)))(keys, s2, 0, params())
     assert not bool(jnp.any(d))
 
 
