@@ -30,6 +30,25 @@ def random_policy_returns(domain, params, n, seed=0, steps=100):
     return np.asarray(ret, np.float64), np.asarray(done)
 
 
+# One bucket executable that test_capacity and test_preflight share (tests of one xdist
+# group, so it compiles once): Maintenance, 3 episodes on 2 lanes, a budget (40 sims,
+# 300 particles) far inside its buckets (256, 2048 at the tests' capacity factor 8), and
+# the rejection update, whose local-move top-up draws prefixes of longer draws.
+REJECTION_BUCKET_GROUP = "maintenance-rejection-bucket"
+
+
+def rejection_bucket_batch():
+    """(domain, cfg, keys, params, knobs, lanes) of that batch."""
+    from airec_jax import registry
+    from airec_jax.batch import batch_keys
+    from airec_jax.config import PlannerConfig, make_knobs
+    from airec_jax.runner import batched_params
+    maint = registry.get("maintenance").domain
+    cfg = PlannerConfig(num_simulations=40, num_particles=300, belief_update="rejection")
+    return (maint, cfg, batch_keys(2, np.arange(3)), batched_params(maint, {}, 3),
+            make_knobs(maint), 2)
+
+
 def within(x, target, k=4.0, extra_se=0.0):
     x = np.asarray(x, np.float64)
     se = np.sqrt(x.var() / len(x) + extra_se ** 2)

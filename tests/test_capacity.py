@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from airec_jax import capacity, registry, stream
-from airec_jax.batch import batch_keys, compile_batch
-from airec_jax.config import ConfigError, PlannerConfig, make_knobs
-from airec_jax.runner import batched_params
+from airec_jax.batch import compile_batch
+from airec_jax.config import ConfigError, PlannerConfig
+from tests.helpers import REJECTION_BUCKET_GROUP, rejection_bucket_batch
 
 MAINT = registry.get("maintenance").domain
 FIELDS = ("discounted_return", "actions", "observations", "rewards", "steps", "belief_size",
@@ -35,15 +35,14 @@ def test_buckets(monkeypatch):
         assert capacity.exec_config(MAINT, big).num_simulations == 140000
 
 
+@pytest.mark.xdist_group(REJECTION_BUCKET_GROUP)
 def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
     monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
-    # A budget (40 sims, 300 particles) far inside its buckets (256, 2048), with the
-    # rejection update and the local-move top-up drawing prefixes of longer draws.
-    cfg = PlannerConfig(num_simulations=40, num_particles=300, belief_update="rejection")
-    keys, knobs = batch_keys(2, np.arange(3)), make_knobs(MAINT)
-    params = batched_params(MAINT, {}, 3)
-    exact = stream.run_stream(MAINT, cfg, keys, params, knobs, 2, 2)
-    shared = compile_batch(MAINT, cfg, keys, params, knobs, lanes=2)
+    # A budget far inside its buckets, with the rejection update (tests.helpers).
+    dom, cfg, keys, params, knobs, lanes = rejection_bucket_batch()
+    assert dom is MAINT
+    exact = stream.run_stream(MAINT, cfg, keys, params, knobs, lanes, lanes)
+    shared = compile_batch(MAINT, cfg, keys, params, knobs, lanes=lanes)
     got = shared(keys, params, knobs)
     for f in FIELDS:
         np.testing.assert_array_equal(np.asarray(got[f]), np.asarray(exact[f]), err_msg=f)
@@ -53,7 +52,7 @@ def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
     # Another budget of the same buckets runs on the same executable, with its own budget.
     other = compile_batch(MAINT, PlannerConfig(num_simulations=200, num_particles=1000,
                                                belief_update="rejection"),
-                          keys, params, knobs, lanes=2)
+                          keys, params, knobs, lanes=lanes)
     assert other._compiled is shared._compiled
     res = other(keys, params, knobs)
     assert int(np.asarray(res.root_visits)[:, 0].sum(-1).max()) == 200

@@ -1,9 +1,9 @@
 """Preflight: index limits and memory estimates, checked before any work."""
-import numpy as np
 import pytest
 
 from airec_jax import preflight, registry
 from airec_jax.config import ConfigError, PlannerConfig
+from tests.helpers import REJECTION_BUCKET_GROUP, rejection_bucket_batch
 
 
 def _domain(name, setting=None):
@@ -53,24 +53,22 @@ def test_memory_grows_linearly_in_sims_and_lanes():
     assert step > 0 and abs((b(1 << 16, 12) - b(1 << 16, 8)) - step) <= 0.01 * step
 
 
-def test_estimate_bounds_the_compiled_runner_from_above():
+@pytest.mark.xdist_group(REJECTION_BUCKET_GROUP)     # test_capacity compiles it too
+def test_estimate_bounds_the_compiled_runner_from_above(monkeypatch):
     """XLA's own accounting of the compiled streaming runner (arguments, outputs,
     temporaries) is the ground truth: the estimate never falls below it, nor far above."""
     import jax
 
-    from airec_jax.batch import batch_keys, compile_batch
-    from airec_jax.runner import batched_params, build
-    spec, cfg, knobs = build("tiger", None, "pomcp", 64)
-    E, lanes = 16, 2
-    params = batched_params(spec.domain, spec.params, E)
-    keys = batch_keys(0, np.arange(E))
-    compiled = compile_batch(spec.domain, cfg, keys, params, knobs, lanes=lanes,
+    from airec_jax import capacity
+    from airec_jax.batch import compile_batch
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
+    dom, cfg, keys, params, knobs, lanes = rejection_bucket_batch()
+    compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes,
                              devices=jax.local_devices()[:1])
     m = compiled._compiled.memory_analysis()
     actual = m.temp_size_in_bytes + m.argument_size_in_bytes + m.output_size_in_bytes
-    # The executable is that of the budget's capacity bucket (64 sims: 256), which is
-    # what check_cell estimates.
-    from airec_jax import capacity
-    est = preflight.cell_bytes(spec.domain, capacity.exec_config(spec.domain, cfg), E, lanes,
-                               1, len(params))["device"]
+    # The executable is that of the budget's capacity bucket (40 sims and 300 particles:
+    # 256 and 2048), which is what check_cell estimates.
+    est = preflight.cell_bytes(dom, capacity.exec_config(dom, cfg), len(keys), lanes, 1,
+                               len(params))["device"]
     assert actual <= est <= 4 * actual
