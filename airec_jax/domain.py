@@ -201,29 +201,37 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     params = domain.make_params() if params is None else params
     A, S, O = domain.num_actions, domain.state_size, domain.num_obs
 
+    # Each function runs jitted, and its outputs come back as NumPy arrays: the checks
+    # below are host work, where an eager jnp operation would compile a kernel of its own
+    # (~0.1 s each here; dozens of them made most of this check's time). Keys are drawn
+    # inside the jitted functions for the same reason.
     def run(fn_name, fn, *args):
         try:
-            return jax.jit(fn)(*args)
+            return jax.tree.map(np.asarray, jax.jit(fn)(*args))
         except Exception as e:  # noqa: BLE001 - report any failure as one message
             _reject(domain, f"{fn_name} is not jit-able or failed: {type(e).__name__}: {e}")
 
     def expect(name, x, shape, dtype_kind):
-        x = jnp.asarray(x)
+        x = np.asarray(x)
         if x.shape != shape:
             _reject(domain, f"{name} has shape {x.shape}, expected {shape}")
-        if dtype_kind == "int" and x.dtype != jnp.int32:
+        if dtype_kind == "int" and x.dtype != np.int32:
             _reject(domain, f"{name} has dtype {x.dtype}, expected int32")
-        if dtype_kind == "bool" and x.dtype != jnp.bool_:
+        if dtype_kind == "bool" and x.dtype != np.bool_:
             _reject(domain, f"{name} has dtype {x.dtype}, expected bool")
-        if dtype_kind == "float" and not jnp.issubdtype(x.dtype, jnp.floating):
+        if dtype_kind == "float" and not jnp.issubdtype(x.dtype, jnp.floating):  # bf16 too
             _reject(domain, f"{name} has dtype {x.dtype}, expected a float")
 
-    keys = jax.random.split(jax.random.PRNGKey(seed), num_samples)
-    init = jax.vmap(domain.init_state, in_axes=(0, None))
-    states = run("init_state", init, keys, params)
+    def keys(offset, n):
+        return jax.random.split(jax.random.PRNGKey(seed + offset), n)
+
+    def init(p):
+        return jax.vmap(domain.init_state, in_axes=(0, None))(keys(0, num_samples), p)
+
+    states = run("init_state", init, params)
     expect("init_state(...)", states[0], (S,), "int")
-    again = run("init_state", init, keys, params)
-    if not bool(jnp.all(states == again)):
+    again = run("init_state", init, params)
+    if not np.array_equal(states, again):
         _reject(domain, "init_state is not deterministic under a fixed key")
 
     legal = run("legal_actions", jax.vmap(domain.legal_actions, in_axes=(0, None)),
@@ -242,27 +250,29 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
             return (s2, done | d), (s, a, s2, z, r, d, jnp.any(lg))
         return jax.lax.scan(body, (state, jnp.bool_(False)), jax.random.split(key, 8))[1]
 
-    rolls = jax.vmap(roll)              # one function object: the rerun below compiles nothing
-    out = run("step", rolls, keys, states)
+    def rolls(start):                   # one function: the rerun below compiles nothing
+        return jax.vmap(roll)(keys(0, num_samples), start)
+    out = run("step", rolls, states)
     s, a, s2, z, r, d, any_legal = out
     expect("step(...) state", s2[0, 0], (S,), "int")
     expect("step(...) obs", z[0, 0], (), "int")
     expect("step(...) reward", r[0, 0], (), "float")
     expect("step(...) done", d[0, 0], (), "bool")
-    if not bool(jnp.all(any_legal)):
+    if not np.all(any_legal):
         _reject(domain, "legal_actions returned an all-False mask for a reachable state")
-    if not bool(jnp.all((z >= 0) & (z < O))):
+    if not np.all((z >= 0) & (z < O)):
         bad = int(z[(z < 0) | (z >= O)][0])
         _reject(domain, f"step returned observation {bad}, outside [0, num_obs={O})")
-    again = run("step", rolls, keys, states)
-    if not all(bool(jnp.all(x == y)) for x, y in zip(out, again)):
+    again = run("step", rolls, states)
+    if not all(np.array_equal(x, y) for x, y in zip(out, again)):
         _reject(domain, "step is not deterministic under a fixed key")
 
     flat_s = s.reshape(-1, S)
     flat_a, flat_z = a.reshape(-1), z.reshape(-1)
-    lkeys = jax.random.split(jax.random.PRNGKey(seed + 1), flat_s.shape[0])
-    lm = run("local_move", jax.vmap(domain.local_move, in_axes=(0, 0, 0, 0, None)),
-             lkeys, flat_s, flat_a, flat_z, params)
+    n = flat_s.shape[0]
+    lm = run("local_move", lambda *xs: jax.vmap(
+        domain.local_move, in_axes=(0, 0, 0, 0, None))(keys(1, n), *xs),
+        flat_s, flat_a, flat_z, params)
     expect("local_move(...) state", lm[0][0], (S,), "int")
     expect("local_move(...) accepted", lm[1][0], (), "bool")
     act = run("worker_activity", jax.vmap(domain.worker_activity), flat_s)
@@ -277,12 +287,10 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
         c = run("pgs_candidates", jax.vmap(domain.pgs_candidates, in_axes=(0, None)),
                 flat_s, params)
         expect("pgs_candidates(...)", c[0], (A,), "bool")
-        if not bool(jnp.all(jnp.any(c, axis=-1))):
+        if not np.all(np.any(c, axis=-1)):
             _reject(domain, "pgs_candidates returned an all-False mask")
-        look = run("pgs_lookahead",
-                   jax.vmap(domain.pgs_lookahead, in_axes=(0, 0, None)),
-                   jax.random.split(jax.random.PRNGKey(seed + 2), flat_s.shape[0]),
-                   flat_s, params)
+        look = run("pgs_lookahead", lambda x, p: jax.vmap(
+            domain.pgs_lookahead, in_axes=(0, 0, None))(keys(2, n), x, p), flat_s, params)
         expect("pgs_lookahead(...)", look[0], (A,), "float")
         if len(domain.entry_action) != len(domain.entry_feature):
             _reject(domain, "entry_action and entry_feature must have the same length")
@@ -292,7 +300,7 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
             _reject(domain, f"entry_feature must lie in [0, num_features={domain.num_features})")
         if len(set(domain.entry_action)) != len(domain.entry_action):
             _reject(domain, "each action may belong to at most one IRE entry")
-        on = jnp.zeros((domain.num_features,), bool)
+        on = np.zeros((domain.num_features,), bool)
         fs = run("apply_features", jax.vmap(domain.apply_features, in_axes=(0, None)),
                  flat_s, on)
         expect("apply_features(...)", fs[0], (S,), "int")
@@ -309,7 +317,7 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
         iv = run("intentions", jax.vmap(domain.intentions), flat_s)
         expect("intentions(state)", iv[0], (len(variables),), "int")
         hi = np.asarray([len(v[1]) for v in variables])
-        if np.any((np.asarray(iv) < -1) | (np.asarray(iv) >= hi)):
+        if np.any((iv < -1) | (iv >= hi)):
             _reject(domain, "intentions(state) returned a value outside [-1, len(labels))")
 
 

@@ -1,0 +1,72 @@
+"""check_domain's rejections: each broken Tiger fails with one message naming the function
+and what is wrong (the example domain's out-of-range observation is in test_examples)."""
+import dataclasses
+
+import jax.numpy as jnp
+import pytest
+
+from airec_jax.domain import DomainCheckError, check_domain
+from domains.tiger import Tiger
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class FloatState(Tiger):
+    name = "float-state"
+
+    def init_state(self, key, params):
+        return super().init_state(key, params).astype(jnp.float32)
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class ShortLegalMask(Tiger):
+    name = "short-mask"
+
+    def legal_actions(self, state, params):
+        return jnp.ones((2,), bool)
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class IntReward(Tiger):
+    name = "int-reward"
+
+    def step(self, key, state, action, params):
+        s2, z, r, done = super().step(key, state, action, params)
+        return s2, z, r.astype(jnp.int32), done
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class NothingLegal(Tiger):
+    name = "nothing-legal"
+
+    def legal_actions(self, state, params):
+        return jnp.zeros((3,), bool)
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class FailingLocalMove(Tiger):
+    name = "failing-move"
+
+    def local_move(self, key, prev_state, action, obs, params):
+        return prev_state[:, None], jnp.bool_(True)       # a state of the wrong rank
+
+
+CASES = [
+    (FloatState(), "init_state(...) has dtype float32, expected int32"),
+    (ShortLegalMask(), "legal_actions(...) has shape (2,), expected (3,)"),
+    (IntReward(), "step(...) reward has dtype int32, expected a float"),
+    (NothingLegal(), "legal_actions returned an all-False mask"),
+    (FailingLocalMove(), "local_move(...) state has shape (1, 1), expected (1,)"),
+]
+
+
+@pytest.mark.parametrize("domain, words", CASES, ids=[d.name for d, _ in CASES])
+def test_broken_domain_is_rejected_in_one_line(domain, words):
+    with pytest.raises(DomainCheckError) as e:
+        check_domain(domain)
+    msg = str(e.value)
+    assert msg.startswith(f"check_domain({domain.name}): ") and words in msg, msg
+    assert "\n" not in msg
+
+
+def test_tiger_passes():
+    check_domain(Tiger())
