@@ -49,11 +49,17 @@ def test_hash_insert_and_lookup():
 
 # Each capacity bucket compiles its own search (Maintenance ~15 s, Tiger ~5 s; with the
 # tests' factor 8: 1-32, 33-256, 257-2048 sims): Tiger at all five budgets by default,
-# Maintenance at 1, 7 and 300, and at 2 and 64 with -m slow (CI runs both).
+# Maintenance at 1, 7 and 300, and at 2 and 64 with -m slow (CI runs both). The
+# Maintenance searches share one worker, so its 1-32 bucket compiles once for them and
+# test_first_visit_creates_no_child.
+_maint_search = pytest.mark.xdist_group("maintenance-search")
+
+
 @pytest.mark.parametrize("domain,sims", [
     *[pytest.param(TIGER, n, id=f"{n}-tiger") for n in (1, 2, 7, 64, 300)],
     *[pytest.param(MAINT, n, id=f"{n}-maintenance",
-                   marks=[pytest.mark.slow] if n in (2, 64) else []) for n in (1, 2, 7, 64, 300)]])
+                   marks=[_maint_search] + ([pytest.mark.slow] if n in (2, 64) else []))
+      for n in (1, 2, 7, 64, 300)]])
 def test_tree_invariants(domain, sims):
     cfg, out = run_search(domain, sims)
     t = out.tree
@@ -71,6 +77,7 @@ def test_tree_invariants(domain, sims):
     assert int(out.d1_valid.sum()) <= sims
 
 
+@_maint_search
 def test_first_visit_creates_no_child():
     # Q21: with 7 actions and 7 simulations every root action is tried once: no child.
     _, out = run_search(MAINT, 7)
