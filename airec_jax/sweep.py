@@ -77,22 +77,29 @@ class BatchedLocalExecutor:
     (:func:`airec_jax.runner.evaluate_cells`); their files are written when the batch
     ends, so a kill mid-batch loses that batch's cells only. Groups run in the order of
     their first cell; a group that fails (or whose combined batch the preflight refuses)
-    is retried cell by cell, so each cell reports its own error."""
+    is retried cell by cell, so each cell reports its own error, and ``log`` (the
+    sweep's, by default) says why the batch was given up."""
+
+    def __init__(self, log: Optional[Callable[[str], None]] = None):
+        self.log = log
 
     def imap(self, cells):
         for group in batch_groups(cells):
             yield from self._run(group)
 
-    @staticmethod
-    def _run(group):
+    def _run(self, group):
         from airec_jax.runner import evaluate_cells
         if len(group) > 1:
             try:
                 evals = evaluate_cells([c.run_kwargs() for c in group])
             except (KeyboardInterrupt, SystemExit):
                 raise
-            except Exception:  # noqa: BLE001 - retried cell by cell below
+            except Exception as e:  # noqa: BLE001 - retried cell by cell below
                 evals = None
+                if self.log is not None:
+                    why = " ".join(str(e).split()) or type(e).__name__
+                    self.log(f"batch of {len(group)} cells ({group[0].name} ...) not played "
+                             f"together ({why}); playing them one by one")
             if evals is not None:
                 for c, ev in zip(group, evals):
                     yield c, ev.summary()
@@ -258,7 +265,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     from tqdm import tqdm
 
     cells = order_cells(cells)
-    executor = BatchedLocalExecutor() if executor is None else executor
+    executor = BatchedLocalExecutor(log) if executor is None else executor
     command = shlex.join(sys.argv) if command is None else command
     chash = config_hash(config) if config is not None else None
     results, failed = {}, []

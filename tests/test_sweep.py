@@ -322,6 +322,29 @@ def test_pluggable_executors_and_stale_cells(tmp_path, capsys):
         assert before[name][1] == open(os.path.join(out, "cells", f), "rb").read()
 
 
+def test_a_batch_given_up_is_said_and_played_cell_by_cell(tmp_path, monkeypatch):
+    # The default executor plays a group as one batch; when that fails (here: refused),
+    # the sweep log says so and why, and each cell then plays alone.
+    from airec_jax import runner
+    cells = [sweep.Cell("tests.test_batch_cells:TwoEarTiger", setting, "pomcp", 8, 3)
+             for setting in ("sharp", "dull")]                  # one batch signature
+
+    def refuse(requests):
+        raise ConfigError("combined batch needs 9 GB,\n more than the 8 GB free")
+    monkeypatch.setattr(runner, "evaluate_cells", refuse)
+    alone = []
+    monkeypatch.setattr(sweep, "local_executor",
+                        lambda c: alone.append(c.name) or fake_summary(c))
+    lines = []
+    sweep.run_sweep(cells, str(tmp_path), progress=False, log=lines.append)
+    notes = [line for line in lines if "not played together" in line]
+    assert len(notes) == 1, lines
+    assert sorted(alone) == sorted(c.name for c in cells) and len(cell_files(tmp_path)) == 2
+    assert notes[0] == (f"batch of 2 cells ({alone[0]} ...) not played together "
+                        f"(combined batch needs 9 GB, more than the 8 GB free); "
+                        f"playing them one by one")
+
+
 def test_second_sweep_on_same_folder_is_refused(tmp_path):
     cfg = sweep.parse_config({"problem": [{"domain": "tiger", "planners": ["pomcp"],
                                            "sims": [8]}]}, "t")
