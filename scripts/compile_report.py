@@ -11,6 +11,8 @@ compile; with a warm cache a test shows only what it compiled itself.
 import argparse
 import collections
 import json
+import os
+import sys
 
 
 def main(argv=None):
@@ -47,4 +49,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except BrokenPipeError:          # `... | head`: the reader has gone, nothing is lost
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0)
