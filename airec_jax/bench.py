@@ -11,6 +11,8 @@ Two measurements, compile time always excluded from the rates:
 from __future__ import annotations
 
 import resource
+import shlex
+import sys
 import time
 
 import jax
@@ -66,6 +68,7 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
         "repeats": repeats, "wall_seconds": best, "compile_seconds": compile_s,
         "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
         "peak_memory_mb": peak_memory_mb(), **environment(),
+        "command": shlex.join(sys.argv),    # the process that made the record
     }
 
 
@@ -109,5 +112,6 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
         "sims_per_second": sims * episodes / wall, "max_nodes": int(nodes.max()),
         "tree_steps_per_simulation": float(tree_steps) / (sims * episodes),
         "peak_memory_mb": peak_memory_mb(), **environment(),
+        "command": shlex.join(sys.argv),    # the process that made the record
     }
 

@@ -1,5 +1,6 @@
 """`airec run`: the summary, the JSON fields and every bad-input path (one line, exit 2)."""
 import json
+import shlex
 import subprocess
 import sys
 
@@ -75,3 +76,4 @@ def test_bench_search_mode_reports_work_per_simulation():
     # Every simulation takes at least its root step; a 32-sim Tiger tree stays shallow.
     assert 1.0 <= r["tree_steps_per_simulation"] <= 32
     assert r["max_nodes"] <= 33
+    assert r["command"] == shlex.join(sys.argv)      # provenance: the process that ran it
