@@ -25,6 +25,11 @@ def small_traces():
     return fit.simulate(60, E_TRUE, A_TRUE, seed=11)
 
 
+# The fixture's tests share one xdist worker: the fixture runs once per worker that needs
+# it, and the fits of test_recovery and test_cli_json compile the same programs.
+_traces_group = pytest.mark.xdist_group("fit-small-traces")
+
+
 def test_one_step_model_matches_domain_sampling():
     """P(z, head' | state, action) of the forward pass against 6000 samples of
     domain.step, from several reachable states and present patterns, every action."""
@@ -64,6 +69,7 @@ def test_one_step_model_matches_domain_sampling():
             assert np.all(np.abs(emp - model) <= tol), (k, action)
 
 
+@_traces_group
 def test_gradient_finite_and_matches_differences(small_traces):
     data = fit._padded({k: v for k, v in fit.prepare(small_traces).items()
                         if not isinstance(v, int)})
@@ -78,6 +84,7 @@ def test_gradient_finite_and_matches_differences(small_traces):
     assert abs(float(g[1]) - fd_a) < 0.02 * abs(fd_a) + 0.5
 
 
+@_traces_group
 def test_recovery_within_three_stderr(small_traces):
     for labels in (False, True):
         r = fit.fit_traces(small_traces, use_labels=labels)
@@ -88,6 +95,7 @@ def test_recovery_within_three_stderr(small_traces):
             assert abs(est - true) < 3 * se, (labels, k, est, se)
 
 
+@_traces_group
 def test_cli_json(tmp_path, small_traces, capsys):
     src = tmp_path / "run.json"
     src.write_text(json.dumps({"domain": "maintenance", "params": {"expertise": 0.75},
