@@ -55,16 +55,23 @@ def within(x, target, k=4.0, extra_se=0.0):
     return abs(x.mean() - target) <= k * se, x.mean(), se
 
 
-def assert_one_line_cli_error(res, words, out):
-    """``res`` (a finished subprocess) failed with exit 2 and one ``airec: error:`` line
-    containing every word, before creating the results folder ``out``."""
+def assert_one_line_cli_error(res, words, out=None, prefix="airec: error:"):
+    """``res`` (a finished subprocess, or :func:`airec_in_process`) failed with exit 2 and
+    one line starting with ``prefix`` (argparse's own say ``airec run: error:``) and
+    containing every word, with no traceback, before creating the results folder
+    ``out`` (when given)."""
     assert res.returncode == 2, (res.stdout, res.stderr)
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("airec: error:")
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert lines[0].startswith(prefix), lines[0]
     for w in words:
         assert w in lines[0], (w, lines[0])
-    assert not out.exists(), "the sweep created its results folder before failing"
+    assert out is None or not out.exists(), "the sweep created its results folder before failing"
+
+
+def sweep_args(config, out, *extra):
+    """The arguments of ``airec sweep CONFIG --out OUT --no-progress EXTRA``."""
+    return ["sweep", str(config), "--out", str(out), "--no-progress", *extra]
 
 
 def airec_in_process(*args):

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from tests.helpers import airec_in_process
+from tests.helpers import airec_in_process, assert_one_line_cli_error
 
 REQUIRED = ["domain", "setting", "planner", "sims", "episodes", "seed",
             "discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
@@ -53,20 +53,12 @@ def test_run_json(tmp_path):
 def test_bad_input_one_line_exit_2(args, needle):
     # In this process (each check fails before any work); the next test runs the
     # entry point itself.
-    assert_one_line_exit_2(airec_in_process("run", *args), needle)
+    assert_one_line_cli_error(airec_in_process("run", *args), [needle], prefix="airec")
 
 
 def test_bad_input_from_the_command_line():
-    assert_one_line_exit_2(airec("run", "--domain", "tiger", "--sims", "0"),
-                           "sims must be a positive integer")
-
-
-def assert_one_line_exit_2(p, needle):
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1, p.stderr
-    assert lines[0].startswith("airec") and needle in lines[0], lines[0]
-    assert "Traceback" not in p.stderr
+    assert_one_line_cli_error(airec("run", "--domain", "tiger", "--sims", "0"),
+                              ["sims must be a positive integer"], prefix="airec")
 
 
 def test_bench_search_mode_reports_work_per_simulation():

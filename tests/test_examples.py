@@ -10,7 +10,7 @@ import pytest
 
 import airec_jax
 from examples.four_door_tiger import FourDoorTiger
-from tests.helpers import airec_in_process
+from tests.helpers import airec_in_process, assert_one_line_cli_error
 
 REF = "examples.four_door_tiger:FourDoorTiger"
 SIMS, EPISODES, SEED = 16, 4, 0
@@ -91,6 +91,4 @@ def test_user_domain_errors_are_one_line(repo_root, tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     for domain, words in (("no_such_module:X", "cannot import module 'no_such_module'"),
                           ("broken_domain:Nope", "has no attribute 'Nope'")):
-        p = airec_in_process("run", "--domain", domain)
-        lines = p.stderr.strip().splitlines()
-        assert p.returncode == 2 and len(lines) == 1 and words in lines[0], p.stderr
+        assert_one_line_cli_error(airec_in_process("run", "--domain", domain), [words])

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from tests.helpers import airec_in_process, assert_one_line_cli_error
+from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
 
 ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.xdist_group("ray")     # one local Ray instance, one worker
@@ -112,5 +112,5 @@ def test_cli_rejects_bad_executor_args(tmp_path, extra, words):
                       f'planners = ["pomcp"]\nsims = [8]\n')
     out = tmp_path / "out"
     # In this process: the checks fail before any work (test_sweep runs the entry point).
-    res = airec_in_process("sweep", str(config), "--out", str(out), "--no-progress", *extra)
+    res = airec_in_process(*sweep_args(config, out, *extra))
     assert_one_line_cli_error(res, words, out)

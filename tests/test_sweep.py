@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from tests.helpers import airec_in_process, assert_one_line_cli_error
+from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
 
 from airec_jax import presets, sweep
 from airec_jax.config import ConfigError
@@ -30,10 +30,6 @@ planners = ["pomcp"]
 sims = {TIGER_SIMS}
 """
 NAMES = [f"tiger-default-pomcp-{s}" for s in TIGER_SIMS]
-
-
-def sweep_args(config, out, *extra):
-    return ["sweep", str(config), "--out", str(out), "--no-progress", *extra]
 
 
 def sweep_cmd(config, out, *extra):
