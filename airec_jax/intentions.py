@@ -211,6 +211,52 @@ def cell_metrics(per_episode) -> dict:
     return out
 
 
+def episode_columns(per_episode) -> dict:
+    """Per-episode metrics as columns, {name: {metric: [value per episode]}} (NaN as
+    None, so the columns are plain JSON): what a cell file keeps, so that the cell
+    metrics of merged parts equal those of one run (:func:`cell_metrics_from_columns`
+    of the concatenated columns)."""
+    per_episode = list(per_episode)
+    names = []
+    for m in per_episode:
+        names += [n for n in m if n not in names]
+    cols = {}
+    for name in names:
+        ms = [m.get(name, {}) for m in per_episode]
+        keys = [k for k in METRICS + ("needs", "recognised") if any(k in x for x in ms)]
+        cols[name] = {k: [_json_number(x.get(k)) for x in ms] for k in keys}
+    return cols
+
+
+def _json_number(x):
+    if x is None:
+        return None
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return int(x)
+    x = float(x)
+    return None if math.isnan(x) or math.isinf(x) else x
+
+
+def cell_metrics_from_columns(columns: dict) -> dict:
+    """:func:`cell_metrics` from :func:`episode_columns` (equal to it on the same
+    episodes): means over episodes with None (NaN) skipped, need counts summed."""
+    out = {}
+    for name, cols in columns.items():
+        out[name] = {k: _nanmean(cols.get(k, ())) for k in METRICS}
+        if "needs" in cols:
+            out[name]["needs"] = int(sum(int(x or 0) for x in cols["needs"]))
+            out[name]["recognised"] = int(sum(int(x or 0) for x in cols["recognised"]))
+    return out
+
+
+def concat_columns(a: dict, b: dict) -> dict:
+    """The columns of episodes a then b (same variables and metrics; ValueError if not)."""
+    if set(a) != set(b) or any(set(a[n]) != set(b[n]) for n in a):
+        raise ValueError("the parts' intention columns name different variables or "
+                         "metrics")
+    return {n: {k: list(a[n][k]) + list(b[n][k]) for k in a[n]} for n in a}
+
+
 def summarize(traces, threshold: float = THRESHOLD) -> dict:
     """Per-episode and cell metrics from a run's trace list (each with "intentions"):
     {"episodes": [episode_metrics, ...], "cell": cell_metrics}."""

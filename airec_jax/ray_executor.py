@@ -220,6 +220,24 @@ class RayExecutor:
             for s, h in old.items():
                 signal.signal(s, h)
 
+    @contextlib.contextmanager
+    def session(self):
+        """One connection for a whole sweep: ``run_sweep`` plays its rounds of chunks
+        inside it, so a local Ray instance starts once, not once per round; it is
+        stopped (or a cluster disconnected) when the session ends, if this executor
+        opened it."""
+        opened = self._connect()
+        self._in_session = True
+        try:
+            yield self
+        finally:
+            self._in_session = False
+            if opened:
+                try:
+                    self.ray.shutdown()
+                finally:
+                    self._stop_watchdog()
+
     def imap(self, cells: Iterable) -> Iterable:
         """Submit every cell, then yield ``(cell, summary)`` as each task finishes; a task
         that raised yields its exception instead of a summary. Ctrl-C (or SIGTERM) stops
@@ -227,7 +245,7 @@ class RayExecutor:
         raises KeyboardInterrupt (the sweep's one-line message and resume)."""
         ray = self.ray
         cells = list(cells)
-        opened = self._connect()
+        opened = self._connect() and not getattr(self, "_in_session", False)
         refs = {}
         with self._interrupts():
             yield from self._run(ray, cells, refs, opened)

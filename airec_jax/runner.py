@@ -156,6 +156,7 @@ class Evaluation:
     # wall_seconds and compile_seconds are then the batch's; sims_per_second its rate.
     batch_cells: int = 1
     batch_sims: Optional[int] = None        # simulations of the whole batch (None: this)
+    batch_episodes: Optional[int] = None    # episodes of the whole batch (None: this)
 
     # The padded per-step traces ([E, T], -1 / 0 after the end), read from the records.
     actions = property(lambda self: self.records["actions"])
@@ -167,7 +168,14 @@ class Evaluation:
     def intentions(self) -> dict:
         """The cell's intention metrics per variable (accuracy, log-loss, Brier, lead
         time: :mod:`airec_jax.intentions`); {} for a domain without intention hooks."""
-        return traces.intention_summary(self.model, self.records)
+        return traces.summary_from_columns(self.intention_columns)
+
+    @property
+    def intention_columns(self) -> dict:
+        """Each episode's intention metrics, {variable: {metric: [per episode]}} (None
+        for NaN): the cell file's ``episode_intentions``, from which merged parts
+        recompute ``intentions`` exactly."""
+        return traces.intention_columns(self.model, self.records)
 
     def traces(self) -> list:
         """Per-episode traces, each its own length (:mod:`airec_jax.traces`)."""
@@ -176,35 +184,37 @@ class Evaluation:
     def summary(self, traces: bool = False) -> dict:
         """The ``airec run --json`` record (returns with standard errors, per-episode
         lists, timings and provenance); ``traces=True`` adds the per-step traces."""
-        disc, undisc, steps = self.episode_returns, self.episode_undiscounted_returns, \
-            self.episode_steps
-        d_mean, d_se = mean_se(disc)
-        u_mean, u_se = mean_se(undisc)
-        total_sims = int(steps.sum()) * self.sims if self.batch_sims is None \
+        from airec_jax.sweep_cells import cell_statistics
+        columns = self.intention_columns
+        arrays = {
+            "episode_returns": [float(x) for x in self.episode_returns],
+            "episode_undiscounted_returns": [float(x) for x in
+                                             self.episode_undiscounted_returns],
+            "episode_steps": [int(x) for x in self.episode_steps],
+            "episode_terminal": [bool(x) for x in self.terminal],
+            "episode_belief_empty": [bool(x) for x in self.belief_empty],
+            "episode_intentions": columns,
+        }
+        total_sims = int(self.episode_steps.sum()) * self.sims if self.batch_sims is None \
             else self.batch_sims
         wall = self.wall_seconds
         summary = {
             "domain": self.domain, "setting": self.setting,
             "planner": self.planner, "sims": self.sims, "episodes": self.episodes,
             "seed": self.seed, "first_episode": self.first_episode,
-            "discounted_return_mean": d_mean, "discounted_return_se": d_se,
-            "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
-            "terminal_fraction": float(np.mean(self.terminal)),
-            "mean_steps": float(steps.mean()),
-            "belief_empty_episodes": int(np.sum(self.belief_empty)),
-            "episode_returns": [float(x) for x in disc],
-            "episode_undiscounted_returns": [float(x) for x in undisc],
-            "episode_steps": [int(x) for x in steps],
+            **cell_statistics(arrays),
+            **arrays,
             "wall_seconds": wall, "compile_seconds": self.compile_seconds,
             "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
             "lanes_per_device": self.lanes_per_device, "devices": self.devices,
             "batch_cells": self.batch_cells,
+            "batch_episodes": self.episodes if self.batch_episodes is None
+            else self.batch_episodes,
             "config": dataclasses.asdict(self.config), "rollout_burst": self.rollout_burst,
             "knobs": dict(self.knobs), "params": dict(self.params),
             **environment(),
             "command": shlex.join(sys.argv),   # the process that made the record
         }
-        summary["intentions"] = self.intentions
         if traces:
             summary["traces"] = self.traces()
         return summary
@@ -244,7 +254,8 @@ def _play(dom, cfg, keys, params, knobs, lanes):
 
 
 def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode, spec,
-                cfg, knobs, res, wall, compile_s, compiled, batch_cells=1, batch_sims=None):
+                cfg, knobs, res, wall, compile_s, compiled, batch_cells=1, batch_sims=None,
+                batch_episodes=None):
     dom = spec.domain
     return Evaluation(
         domain=registry.display_name(domain), setting=setting_name, planner=planner,
@@ -260,7 +271,7 @@ def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episo
         knobs={k: float(v) for k, v in knobs.items()},
         params={k: float(v) for k, v in dom.make_params(**spec.params).items()},
         records={k: np.asarray(v) for k, v in res.items()}, model=dom,
-        batch_cells=batch_cells, batch_sims=batch_sims)
+        batch_cells=batch_cells, batch_sims=batch_sims, batch_episodes=batch_episodes)
 
 
 def batch_signature(domain, setting: str | None = None,
@@ -325,7 +336,8 @@ def evaluate_cells(requests: list, lanes=None,
         out.append(_evaluation(domain, _setting_name(domain, setting), planner, sims,
                                episodes, seed, first, spec,
                                cfg, knobs, piece, wall, compile_s, compiled,
-                               batch_cells=len(parts), batch_sims=batch_sims))
+                               batch_cells=len(parts), batch_sims=batch_sims,
+                               batch_episodes=total))
     return out
 
 

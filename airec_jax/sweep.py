@@ -18,16 +18,25 @@ before any work with one line naming the cells and fields (:class:`CellConflict`
 ``force``: then each old file is kept aside as ``NAME.json.replaced-<time>`` and the cell
 is redone. After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 
+Long cells play in chunks (:mod:`airec_jax.sweep_chunks`): every round of the sweep gives
+each unfinished cell its next K episodes, and each chunk is merged into the cell file as
+soon as it is played, so a stop loses at most the chunks in flight and the same command
+resumes after the last one. A schema-1 file (older cells, without per-episode intention
+metrics) that must be extended is replayed from episode 0, each episode checked against
+it, so the extended cell is exact in every field.
+
 The executor is pluggable. The default, :class:`BatchedLocalExecutor`, plays cells that
 differ only in setting, seed or episodes as one batch; ``run_sweep(cells, out,
 executor=f)`` where ``f(cell)`` returns run_cell's summary dict runs one cell at a time
 (:func:`local_executor`: ``airec sweep --no-batch-cells``); an executor object with an
 ``imap(cells)`` method that yields ``(cell, summary)`` pairs in any order (e.g. a process pool, or
-:class:`airec_jax.ray_executor.RayExecutor` for ``--executor ray``) is used as is.
+:class:`airec_jax.ray_executor.RayExecutor` for ``--executor ray``) is used as is; it is
+called once per round of chunks, inside its ``session()`` context when it has one.
 """
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import glob
 import json
@@ -39,11 +48,13 @@ from typing import Callable, Optional
 
 from airec_jax.io import check_output_dir, write_json_atomic
 from airec_jax.options import ConfigError
-from airec_jax.sweep_cells import (CSV_COLUMNS, EPISODE_ARRAYS, SCHEMA_VERSION,  # noqa: F401
-                                   Cell, cell_path, check_cell_file, classify, collect,
-                                   config_hash, describe_differences, merge_parts,
-                                   order_cells, read_cell_file, read_summary_csv,
-                                   write_summary_csv)
+from airec_jax.sweep_cells import (CSV_COLUMNS, EPISODE_ARRAYS, EPISODE_COLUMNS,  # noqa: F401
+                                   SCHEMA_VERSION,
+                                   Cell, cell_differences, cell_path, check_cell_file,
+                                   classify, collect, config_hash, describe_differences,
+                                   merge_parts, order_cells, read_cell_file,
+                                   read_summary_csv, schema_of, write_summary_csv)
+from airec_jax.sweep_chunks import CellRun, Estimator
 from airec_jax.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
                                     config_cells, load_config, parse_config, prepare,
                                     validate_cells)
@@ -153,35 +164,6 @@ def _provenance(out, command, config, cells):
     }
 
 
-class _Eta:
-    """ETA from the measured compile time and run time per unit of work (sims x episodes)."""
-
-    def __init__(self):
-        self.compile = []
-        self.rate = {}          # domain -> [wall seconds, work]
-
-    def add(self, cell, summary):
-        # A cell of a batch of n cells carries the batch's seconds: count 1/n of them.
-        share = 1.0 / max(int(summary.get("batch_cells", 1)), 1)
-        self.compile.append(share * float(summary.get("compile_seconds", 0.0)))
-        w = self.rate.setdefault(cell.domain, [0.0, 0])
-        w[0] += share * float(summary.get("wall_seconds", 0.0))
-        w[1] += cell.work
-
-    def remaining(self, cells) -> Optional[float]:
-        if not self.compile:
-            return None
-        total_w = sum(w for w, _ in self.rate.values())
-        total_n = sum(n for _, n in self.rate.values())
-        default = total_w / max(total_n, 1)
-        comp = sum(self.compile) / len(self.compile)
-        t = 0.0
-        for c in cells:
-            w, n = self.rate.get(c.domain, (None, 0))
-            t += comp + (w / n if n else default) * c.work
-        return t
-
-
 def batch_note(rec) -> str:
     n = int(rec.get("batch_cells", 1))
     return f"batch of {n} cells: " if n > 1 else ""
@@ -209,37 +191,66 @@ class CellConflict(ConfigError):
             f"redo them (the old files are kept as NAME.json.replaced-<time>)")
 
 
+def replay_path(out: str, cell: Cell) -> str:
+    """Where the replay of a schema-1 cell grows (see :func:`plan_sweep`); not a
+    ``*.json`` name, so plots and summary.csv keep reading the schema-1 file meanwhile."""
+    return cell_path(out, cell) + ".replay"
+
+
+def _replay_record(out: str, cell: Cell) -> Optional[dict]:
+    """The replay an earlier sweep left for ``cell`` (the same cell, fewer episodes;
+    schema 2), or None."""
+    rec, _ = read_cell_file(replay_path(out, cell))
+    if rec is None or schema_of(rec) != 2:
+        return None
+    diff = cell_differences(rec, cell)
+    return rec if set(diff) == {"episodes"} and rec["episodes"] < cell.episodes else None
+
+
 def plan_sweep(cells: list, out: str, log: Callable = print, force: bool = False):
-    """(done, pending, finished parts, conflicts): cells reused as they are, cells (or
-    parts, ``first_episode`` > 0) to run, {name: finished record} of the extended cells,
-    and the [(cell, differences)] of files made for another request. Raises
-    :class:`CellConflict` for those unless ``force``. Logs what happens to each cell."""
-    done, pending, partial, conflicts = [], [], {}, []
+    """(done, runs, conflicts): the [(cell, record)] reused as they are, a
+    :class:`~airec_jax.sweep_chunks.CellRun` for every cell with episodes to play, and
+    the [(cell, differences)] of files made for another request. Raises
+    :class:`CellConflict` for those unless ``force``. Logs what happens to each cell.
+
+    A cell whose file holds fewer episodes than asked is extended from it. A file of
+    schema 1 (made before cells kept per-episode intention metrics, terminal and
+    belief-empty flags) cannot be merged exactly: its episodes are replayed from 0, each
+    checked against it. The schema-1 file stays where it is meanwhile (plots and
+    summary.csv read it), the replay grows in ``NAME.json.replay`` and replaces it once
+    it holds all of its episodes (see :func:`run_sweep`); then the rest are played."""
+    done, runs, conflicts = [], [], []
     for c in cells:
         status, rec, detail = classify(out, c)
         if status == "done":
             done.append((c, rec))
+        elif status == "extend" and schema_of(rec) == 1:
+            replay = _replay_record(out, c)
+            have = replay["episodes"] if replay else 0
+            runs.append(CellRun(c, have, replay, check=rec))
+            log(f"upgrade {c.name}: its file of {detail} episodes keeps no per-episode "
+                f"intention metrics (schema 1), so it cannot be extended exactly; "
+                f"replaying episodes {have}..{detail - 1} (each checked against it)"
+                f"{' after the ' + str(have) + ' replayed before' if have else ''}, then "
+                f"{detail}..{c.episodes - 1}")
         elif status == "extend":
-            partial[c.name] = rec
-            pending.append(c.part(detail))
+            runs.append(CellRun(c, detail, rec))
+            log(f"extend {c.name}: {detail} episodes finished, playing "
+                f"{detail}..{c.episodes - 1}")
         elif status == "differs":
             conflicts.append((c, detail))
-            pending.append(c)
+            runs.append(CellRun(c))
         else:
-            pending.append(c)
+            runs.append(CellRun(c))
             if status == "corrupt":
                 log(f"redo {c.name}: cell file {detail}; will recompute it")
     if conflicts and not force:
         raise CellConflict(out, conflicts)
     if done:
         log(f"skip {len(done)} finished cell(s): " + ", ".join(c.name for c, _ in done))
-    for c in pending:
-        if c.first_episode:
-            log(f"extend {c.name}: {c.first_episode} episodes finished, playing "
-                f"{c.first_episode}..{c.episodes - 1}")
     for c, d in conflicts:
         log(f"replace {c.name} (--force): {describe_differences(d)}")
-    return done, pending, partial, conflicts
+    return done, runs, conflicts
 
 
 def _set_aside(out: str, cells) -> None:
@@ -250,21 +261,45 @@ def _set_aside(out: str, cells) -> None:
         os.replace(path, f"{path}.replaced-{stamp}")
 
 
+def executor_groups(executor, runs) -> list:
+    """The runs grouped as the executor plays them in one batch (a group takes one chunk
+    size): :func:`batch_groups` for :class:`BatchedLocalExecutor`, else one run each."""
+    if isinstance(executor, BatchedLocalExecutor):
+        by_cell = {r.cell: r for r in runs}
+        return [[by_cell[c] for c in g] for g in batch_groups([r.cell for r in runs])]
+    return [[r] for r in runs]
+
+
+def _session(executor):
+    """The executor's own context for the whole sweep (Ray keeps one connection over
+    every round of chunks), or a no-op."""
+    session = getattr(executor, "session", None)
+    return session() if callable(session) else contextlib.nullcontext()
+
+
 def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = None,
               config: Optional[dict] = None, progress: bool = True,
-              log: Callable = print, force: bool = False) -> dict:
-    """Run every cell not already finished in ``out``; returns {cell name: summary}.
+              log: Callable = print, force: bool = False,
+              chunk_episodes: Optional[int] = None) -> dict:
+    """Run every cell not already finished in ``out``; returns {cell name: record} of the
+    finished cells.
 
     executor: ``f(cell) -> summary``, or an object with ``imap(cells)`` yielding
     ``(cell, summary)`` pairs as they finish (default :class:`BatchedLocalExecutor`).
-    Cells that raise are reported and skipped; a :class:`SweepFailed` listing them is raised at the end.
-    A pending cell with ``first_episode`` > 0 is a part: its summary covers episodes
-    first_episode.. only and is merged with the finished record. ``force``: replace
-    cells made for another request (see the module docstring) instead of refusing.
+    Cells play in chunks (:mod:`airec_jax.sweep_chunks`): every round gives each cell
+    with episodes left its next chunk (a Cell with ``first_episode`` = the episodes its
+    file holds), the executor plays the round, and each chunk is merged into its cell's
+    file as it comes back. ``chunk_episodes``: episodes per cell per chunk (default: the
+    config's ``chunk_episodes``, else sized from the measured time per episode).
+    Cells that raise are reported and skipped; a :class:`SweepFailed` listing them is
+    raised at the end. ``force``: replace cells made for another request (see the
+    module docstring) instead of refusing.
     """
     from tqdm import tqdm
 
     cells = order_cells(cells)
+    if chunk_episodes is None and config is not None:
+        chunk_episodes = config.get("chunk_episodes")
     executor = BatchedLocalExecutor(log) if executor is None else executor
     command = shlex.join(sys.argv) if command is None else command
     chash = config_hash(config) if config is not None else None
@@ -273,72 +308,123 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
     with _sweep_lock(out):
         os.makedirs(os.path.join(out, "cells"), exist_ok=True)
         _remove_stale_temps(out)
-        done, pending, partial, conflicts = plan_sweep(cells, out, log, force)
+        done, runs, conflicts = plan_sweep(cells, out, log, force)
         _set_aside(out, [c for c, _ in conflicts])
         for c, rec in done:
             results[c.name] = rec
         path, prov = _provenance(out, command, config, cells)
         write_json_atomic(path, prov)
         write_summary_csv(out)
-        if not pending:
+        if not runs:
             log(f"all {len(cells)} cell(s) already finished in {out}")
             return results
-        log(f"running {len(pending)} of {len(cells)} cell(s) into {out}")
-
-        eta = _Eta()
-        t_start = time.perf_counter()
-        episodes_done = 0
-        remaining = list(pending)
-        bar = tqdm(total=len(cells), initial=len(done), unit="cell", disable=not progress,
+        est = Estimator(collect(out))
+        left = sum(r.left for r in runs)
+        log(f"running {len(runs)} of {len(cells)} cell(s) into {out}: {left} episodes "
+            f"to play, ETA {_fmt_seconds(est.remaining(runs))} of run time")
+        groups = executor_groups(executor, runs)
+        by_name = {r.name: r for r in runs}
+        total = sum(c.episodes for c in cells)
+        bar = tqdm(total=total, initial=total - left, unit="ep", disable=not progress,
                    dynamic_ncols=True, file=sys.stderr,
-                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} cells "
+                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} episodes "
                               "[{elapsed}{postfix}]")
-        bar.set_postfix_str(f"next {pending[0].name}")
-        if hasattr(executor, "imap"):
-            stream = executor.imap(pending)
-        else:
-            stream = _sequential(executor, pending)
+        t_start, played = time.perf_counter(), 0
         try:
-            for cell, summary in stream:
-                remaining = [c for c in remaining if c.name != cell.name]
-                if isinstance(summary, BaseException):
-                    failed.append(cell.name)
-                    bar.write(f"FAILED {cell.name}: {type(summary).__name__}: {summary}")
-                    bar.update(1)
-                    continue
-                finished = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
-                part = dict(summary, finished_at=finished)     # the part's own record too
-                summary = merge_parts(partial[cell.name], part) if cell.first_episode else part
-                rec = dict(summary)
-                rec["cell"] = cell.identity()
-                rec["cell_name"] = cell.name
-                rec["cell_hash"] = cell.hash
-                rec["config_hash"] = chash
-                rec["command"] = command
-                rec["schema_version"] = SCHEMA_VERSION
-                rec["finished_at"] = finished
-                write_json_atomic(cell_path(out, cell), rec)
-                write_summary_csv(out)
-                results[cell.name] = rec
-                eta.add(cell, part)
-                episodes_done += cell.episodes - cell.first_episode
-                elapsed = time.perf_counter() - t_start
-                bar.write(f"done {cell.name}: discounted return "
-                          f"{rec['discounted_return_mean']:.3f} +- "
-                          f"{rec['discounted_return_se']:.3f} "
-                          f"({batch_note(rec)}{rec['wall_seconds']:.1f} s run, "
-                          f"{rec['compile_seconds']:.1f} s compile)")
-                nxt = f", next {remaining[0].name}" if remaining else ""
-                bar.set_postfix_str(f"{episodes_done / elapsed:.2f} episodes/s, "
-                                    f"ETA {_fmt_seconds(eta.remaining(remaining))}{nxt}",
-                                    refresh=False)
-                bar.update(1)
+            with _session(executor):
+                while any(r.live for r in runs):
+                    chunks = []
+                    for g in groups:
+                        live = [r for r in g if r.live]
+                        if live:
+                            k = est.chunk_episodes(live, chunk_episodes)
+                            chunks += [r.next_chunk(k) for r in live]
+                    bar.set_postfix_str(f"ETA {_fmt_seconds(est.remaining(runs))}, "
+                                        f"next {chunks[0].name}", refresh=True)
+                    stream = executor.imap(chunks) if hasattr(executor, "imap") \
+                        else _sequential(executor, chunks)
+                    for chunk, summary in stream:
+                        r = by_name[chunk.name]
+                        n = chunk.episodes - chunk.first_episode
+                        if isinstance(summary, BaseException):
+                            r.failed = True
+                            failed.append(r.name)
+                            bar.write(f"FAILED {r.name}: {type(summary).__name__}: "
+                                      f"{summary}")
+                            continue
+                        rec = _finish_chunk(out, r, chunk, summary, chash, command)
+                        if rec is None:
+                            failed.append(r.name)
+                            bar.write(f"FAILED {r.name}: a replayed episode differs "
+                                      f"from its schema-1 file ({r.problem}); both "
+                                      f"{os.path.basename(cell_path(out, r.cell))} and "
+                                      f"the replay so far ("
+                                      f"{os.path.basename(replay_path(out, r.cell))}) "
+                                      f"are kept")
+                            continue
+                        est.add(rec)
+                        played += n
+                        bar.update(n)
+                        if r.check is not None and r.have >= int(r.check["episodes"]):
+                            bar.write(f"upgraded {r.name}: episodes "
+                                      f"0..{int(r.check['episodes']) - 1} replayed, equal "
+                                      f"to its schema-1 file")
+                            r.check = None
+                        what = "done" if r.left == 0 else "chunk"
+                        bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
+                                  f"discounted return "
+                                  f"{rec['discounted_return_mean']:.3f} +- "
+                                  f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
+                                  f"{summary['wall_seconds']:.1f} s run, "
+                                  f"{summary['compile_seconds']:.1f} s compile; ETA "
+                                  f"{_fmt_seconds(est.remaining(runs))})")
+                        if r.left == 0:
+                            results[r.name] = rec
+                        bar.set_postfix_str(
+                            f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
+                            f"ETA {_fmt_seconds(est.remaining(runs))}", refresh=False)
         finally:
             bar.close()
     if failed:
         raise SweepFailed(failed)
     log(f"finished {len(cells)} cell(s); summary in {os.path.join(out, 'summary.csv')}")
     return results
+
+
+def _finish_chunk(out, run, chunk, summary, chash, command):
+    """Merge one played chunk into its cell's file (atomically) and update ``run``;
+    the written record, or None when a replayed episode differs from the schema-1 file
+    (nothing is written then)."""
+    finished = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+    part = dict(summary, finished_at=finished)     # the part's own record too
+    merged = merge_parts(run.rec, part) if run.have else part
+    run.problem = run.replay_mismatch(merged)
+    if run.problem:
+        run.failed = True
+        return None
+    cell = dataclasses.replace(run.cell, episodes=chunk.episodes, first_episode=0)
+    replaying = run.check is not None and chunk.episodes < int(run.check["episodes"])
+    rec = dict(merged)
+    rec["cell"] = cell.identity()
+    rec["cell_name"] = cell.name
+    rec["cell_hash"] = cell.hash
+    rec["config_hash"] = chash
+    rec["command"] = command
+    rec["schema_version"] = SCHEMA_VERSION
+    rec["finished_at"] = finished
+    if replaying:               # the schema-1 file stays readable until passed
+        write_json_atomic(replay_path(out, cell), rec)
+    else:
+        write_json_atomic(cell_path(out, cell), rec)
+        if run.check is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(replay_path(out, cell))
+        write_summary_csv(out)
+    run.rec, run.have = rec, chunk.episodes
+    batch = summary.get("batch_episodes") or (chunk.episodes - chunk.first_episode)
+    if summary.get("wall_seconds"):
+        run.measured = float(summary["wall_seconds"]) / max(int(batch), 1)
+    return rec
 
 
 def run_config(config, out: Optional[str] = None, executor=None, progress: bool = True,

@@ -35,7 +35,7 @@ CSV_COLUMNS = (
     "wall_seconds", "compile_seconds", "sims_per_second",
     "git_commit", "jax_version", "device",
 )
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2      # 2: every per-episode list and the intention columns
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,8 +93,9 @@ def _hash(obj) -> str:
 
 
 def config_hash(config: dict) -> str:
-    """Hash of a normalised config (``out`` excluded: moving a results dir changes nothing)."""
-    return _hash({k: v for k, v in config.items() if k != "out"})
+    """Hash of a normalised config (``out`` and ``chunk_episodes`` excluded: where the
+    results go and how a cell is cut into chunks change no number)."""
+    return _hash({k: v for k, v in config.items() if k not in ("out", "chunk_episodes")})
 
 
 # Rough relative cost of a step per domain, to break ties between equal budgets.
@@ -138,10 +139,95 @@ def read_cell_file(path: str):
     missing = [k for k in CSV_COLUMNS + ("cell", "cell_hash") if k not in rec]
     if missing:
         return None, f"incomplete (missing {', '.join(missing[:3])})"
+    problem = validate_record(rec)
+    if problem:
+        return None, f"inconsistent ({problem})"
     return rec, None
 
 
-EPISODE_ARRAYS = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
+# Per-episode lists every cell keeps (schema 2; schema 1 kept the first three only), and
+# the intention metrics per episode as columns ({variable: {metric: [...]}}): a merged cell
+# recomputes every statistic from them (:func:`cell_statistics`), so it equals a fresh one.
+EPISODE_ARRAYS = ("episode_returns", "episode_undiscounted_returns", "episode_steps",
+                  "episode_terminal", "episode_belief_empty")
+SCHEMA1_ARRAYS = EPISODE_ARRAYS[:3]
+EPISODE_COLUMNS = "episode_intentions"
+# What cell_statistics derives from the per-episode data (checked when a file is read).
+STATISTICS = ("discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
+              "undiscounted_return_se", "terminal_fraction", "mean_steps",
+              "belief_empty_episodes", "intentions")
+
+
+def cell_statistics(arrays: dict) -> dict:
+    """Every statistic of a cell from its per-episode data (``EPISODE_ARRAYS`` lists and
+    the ``episode_intentions`` columns): what a fresh run reports and what merged parts
+    recompute, by the same code."""
+    import numpy as np
+
+    from airec_jax.traces import summary_from_columns
+    d_mean, d_se = mean_se(arrays["episode_returns"])
+    u_mean, u_se = mean_se(arrays["episode_undiscounted_returns"])
+    return {
+        "discounted_return_mean": d_mean, "discounted_return_se": d_se,
+        "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+        "terminal_fraction": float(np.mean(np.asarray(arrays["episode_terminal"], bool))),
+        "mean_steps": float(np.mean(np.asarray(arrays["episode_steps"], np.int64))),
+        "belief_empty_episodes": int(np.sum(np.asarray(arrays["episode_belief_empty"],
+                                                       bool))),
+        "intentions": summary_from_columns(arrays[EPISODE_COLUMNS]),
+    }
+
+
+def schema_of(rec: dict) -> int:
+    """2 when the record keeps every per-episode list and the intention columns (it can
+    be merged exactly), else 1 (returns and steps per episode only)."""
+    return 2 if all(k in rec for k in EPISODE_ARRAYS + (EPISODE_COLUMNS,)) else 1
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def validate_record(rec: dict) -> Optional[str]:
+    """Why a parsed cell record cannot be used (None: it is consistent): every
+    per-episode list holds ``episodes`` values of the right kind and every statistic
+    equals what those lists give (a hand-edited mean, a cut list or a count that
+    disagrees with the arrays is caught here and the cell is redone)."""
+    n = rec.get("episodes")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        return f"episodes is {json.dumps(n)}, not a positive integer"
+    schema = schema_of(rec)
+    for k in (EPISODE_ARRAYS if schema == 2 else SCHEMA1_ARRAYS):
+        v = rec.get(k)
+        if not isinstance(v, list):
+            return f"{k} is {'missing' if v is None else 'not a list'}"
+        if len(v) != n:
+            return f"{k} has {len(v)} values for {n} episodes"
+        want_bool = k in ("episode_terminal", "episode_belief_empty")
+        if not all(isinstance(x, bool) if want_bool else _is_number(x) for x in v):
+            return f"{k} holds a value that is not a {'bool' if want_bool else 'number'}"
+    if not all(isinstance(x, int) for x in rec["episode_steps"]):
+        return "episode_steps holds a value that is not an integer"
+    if schema == 2:
+        cols = rec[EPISODE_COLUMNS]
+        if not isinstance(cols, dict) or not all(
+                isinstance(c, dict) and all(isinstance(v, list) and len(v) == n and all(
+                    x is None or _is_number(x) for x in v) for v in c.values())
+                for c in cols.values()):
+            return f"{EPISODE_COLUMNS} is not {{variable: {{metric: [{n} numbers]}}}}"
+        want = cell_statistics(rec)
+    else:
+        import numpy as np
+        d_mean, d_se = mean_se(rec["episode_returns"])
+        u_mean, u_se = mean_se(rec["episode_undiscounted_returns"])
+        want = {"discounted_return_mean": d_mean, "discounted_return_se": d_se,
+                "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+                "mean_steps": float(np.mean(rec["episode_steps"]))}
+    for k, v in want.items():
+        if rec.get(k) != v:
+            return f"{k} is {json.dumps(rec.get(k))[:40]}, its episodes give " \
+                   f"{json.dumps(v)[:40]}"
+    return None
 
 
 def cell_differences(rec: dict, cell: Cell) -> dict:
@@ -160,8 +246,7 @@ def _extendable(rec: dict, diff: dict) -> bool:
     if set(diff) != {"episodes"}:
         return False
     have, want = diff["episodes"]
-    return isinstance(have, int) and 0 < have < want and all(
-        isinstance(rec.get(k), list) and len(rec[k]) == have for k in EPISODE_ARRAYS)
+    return isinstance(have, int) and isinstance(want, int) and 0 < have < want
 
 
 def classify(out: str, cell: Cell):
@@ -199,6 +284,9 @@ def check_cell_file(out: str, cell: Cell):
         return None, "missing"
     if status == "corrupt":
         return None, detail
+    if status == "extend" and schema_of(rec) == 1:
+        return None, (f"extend {detail} -> {cell.episodes} episodes (a schema-1 file: "
+                      f"episodes 0..{detail - 1} are replayed, each checked against it)")
     if status == "extend":
         return None, f"extend {detail} -> {cell.episodes} episodes"
     return None, f"differs: {describe_differences(detail)}"
@@ -206,33 +294,30 @@ def check_cell_file(out: str, cell: Cell):
 
 def merge_parts(rec: dict, summary: dict) -> dict:
     """A finished record of episodes 0..n-1 plus run_cell's summary of episodes n..m-1:
-    the record of episodes 0..m-1, equal to a fresh one in every per-episode array and
-    statistic (recomputed from the merged arrays). wall_seconds and compile_seconds are
-    the sums over the parts; ``parts`` lists each part's episodes, seconds and commit."""
-    n, m = rec["episodes"], summary["episodes"]
+    the record of episodes 0..m-1, equal to a fresh one in every per-episode list and
+    every statistic (:func:`cell_statistics` of the concatenated lists, the code a
+    fresh run uses). Both must keep every per-episode list (schema 2: see
+    :func:`schema_of`). wall_seconds and compile_seconds are the sums over the parts;
+    ``parts`` lists each part's episodes, seconds, batch, commit and device."""
+    from airec_jax.intentions import concat_columns
+    n = rec["episodes"]
     if summary.get("first_episode") != n:
         raise ValueError(f"part starts at episode {summary.get('first_episode')}, "
                          f"expected {n}")
+    for r, what in ((rec, "finished record"), (summary, "new part")):
+        if schema_of(r) != 2:
+            raise ValueError(f"the {what} keeps no per-episode terminal, belief-empty "
+                             "and intention lists (schema 1): it cannot be merged exactly")
     merged = dict(summary)
     for k in EPISODE_ARRAYS:
         merged[k] = list(rec[k]) + list(summary[k])
-    total = n + m
-    disc = merged["episode_returns"]
-    merged["episodes"], merged["first_episode"] = total, 0
-    merged["discounted_return_mean"], merged["discounted_return_se"] = mean_se(disc)
-    (merged["undiscounted_return_mean"],
-     merged["undiscounted_return_se"]) = mean_se(merged["episode_undiscounted_returns"])
-    import numpy as np
-    steps = np.asarray(merged["episode_steps"])
-    merged["mean_steps"] = float(steps.mean())
-    terminal = round(rec["terminal_fraction"] * n) + round(summary["terminal_fraction"] * m)
-    merged["terminal_fraction"] = float(np.mean(np.arange(total) < terminal))
-    merged["belief_empty_episodes"] = int(rec["belief_empty_episodes"]) + \
-        int(summary["belief_empty_episodes"])
+    merged[EPISODE_COLUMNS] = concat_columns(rec[EPISODE_COLUMNS], summary[EPISODE_COLUMNS])
+    merged.update(cell_statistics(merged))
+    merged["episodes"], merged["first_episode"] = len(merged["episode_returns"]), 0
     merged["wall_seconds"] = float(rec["wall_seconds"]) + float(summary["wall_seconds"])
     merged["compile_seconds"] = float(rec["compile_seconds"]) + \
         float(summary["compile_seconds"])
-    total_sims = int(steps.sum()) * int(summary["sims"])
+    total_sims = int(sum(merged["episode_steps"])) * int(summary["sims"])
     merged["sims_per_second"] = total_sims / merged["wall_seconds"] \
         if merged["wall_seconds"] > 0 else float("nan")
     parts = rec.get("parts") or [_part_info(rec, 0)]
@@ -241,9 +326,29 @@ def merge_parts(rec: dict, summary: dict) -> dict:
 
 
 def _part_info(r: dict, first: int) -> dict:
-    return {"first_episode": first, "episodes": r["episodes"], "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
+    return {"first_episode": first, "episodes": r["episodes"],
+            "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
+            "batch_cells": r.get("batch_cells", 1),
+            "batch_episodes": r.get("batch_episodes"),
             "git_commit": r.get("git_commit"), "device": r.get("device"),
             "finished_at": r.get("finished_at")}
+
+
+def seconds_per_episode(rec: dict) -> Optional[float]:
+    """Measured run seconds per episode of a record (its parts: a batch's seconds
+    shared over the batch's episodes); None when nothing was measured."""
+    parts = rec.get("parts") or [_part_info(rec, 0)]
+    wall = eps = 0.0
+    for p in parts:
+        w, e = p.get("wall_seconds"), p.get("episodes")
+        if not _is_number(w) or not _is_number(e) or e <= 0:
+            continue
+        batch = p.get("batch_episodes")
+        if not _is_number(batch) or batch <= 0:
+            batch = e * max(int(p.get("batch_cells") or rec.get("batch_cells") or 1), 1)
+        wall += float(w) * e / batch
+        eps += e
+    return wall / eps if eps and wall > 0 else None
 
 
 def collect(out: str, skipped: Optional[list] = None) -> list:

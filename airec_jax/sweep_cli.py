@@ -37,6 +37,12 @@ def add_commands(sub):
                    help="episodes per cell (overrides the config)")
     p.add_argument("--seed", type=int_arg("seed", OPTIONS["seed"].minimum, OPTIONS["seed"].maximum), default=None,
                    help="seed shared by all cells (overrides the config; default 0)")
+    p.add_argument("--chunk-episodes", type=positive_int("chunk-episodes"), default=None,
+                   metavar="K",
+                   help="episodes per cell per chunk: each finished chunk is merged into "
+                        "its cell file at once, so a stop loses at most one chunk "
+                        "(default: the config's chunk_episodes, else sized from the "
+                        "measured time per episode so that a batch runs about 10 minutes)")
     p.add_argument("--pgs", default=None, action=argparse.BooleanOptionalAction,
                    help="presets: add (or drop) PGS as an extra planner")
     p.add_argument("--dry-run", action="store_true",
@@ -119,7 +125,8 @@ def resolve(args):
         default_out = os.path.join(
             "results", os.path.splitext(os.path.basename(args.config))[0])
     cells, config = sweep.prepare(args.config if raw is None else raw, args.max_sims,
-                                  args.episodes, args.seed, source)
+                                  args.episodes, args.seed, source,
+                                  getattr(args, "chunk_episodes", None))
     out = args.out or config.get("out") or default_out
     config = dict(config, out=out)
     return cells, config, out, source

@@ -13,10 +13,11 @@ import json
 import os
 from typing import Iterable, Optional
 
-from airec_jax.options import OPTION_NAMES, OPTIONS, PLANNERS, ConfigError
+from airec_jax.options import OPTION_NAMES, OPTIONS, PLANNERS, ConfigError, int_problem
 from airec_jax.sweep_cells import Cell, order_cells
 
-TOP_KEYS = ("out", "seed", "episodes", "problem")
+TOP_KEYS = ("out", "seed", "episodes", "chunk_episodes", "problem")
+MAX_CHUNK_EPISODES = 2 ** 31 - 1
 PROBLEM_KEYS = ("domain", "settings", "planners", "sims", "options", "particles")
 
 
@@ -82,6 +83,12 @@ def parse_config(raw: dict, source: str = "config") -> dict:
     seed = check("seed", raw.get("seed", OPTIONS["seed"].default), "seed")
     episodes = check("episodes", raw.get("episodes", OPTIONS["episodes"].default),
                      "episodes")
+    chunk = raw.get("chunk_episodes")
+    if chunk is not None:
+        problem = int_problem("chunk_episodes", chunk, 1, MAX_CHUNK_EPISODES)
+        if problem:
+            err(problem + " (episodes per cell per chunk; leave it out to size chunks "
+                          "from the measured time per episode)")
     problems = raw.get("problem")
     if problems is None:
         err("empty grid: no [[problem]] tables; add at least one with domain, planners, sims")
@@ -142,6 +149,8 @@ def parse_config(raw: dict, source: str = "config") -> dict:
             entry["particles"] = particles
         norm.append(entry)
     cfg = {"seed": seed, "episodes": episodes, "problem": norm}
+    if chunk is not None:
+        cfg["chunk_episodes"] = chunk
     if out is not None:
         cfg["out"] = out
     return cfg
@@ -149,9 +158,15 @@ def parse_config(raw: dict, source: str = "config") -> dict:
 
 def cap_config(config: dict, max_sims: Optional[int] = None,
                episodes: Optional[int] = None, seed: Optional[int] = None,
-               source: str = "config") -> dict:
-    """Command-line overrides: drop budgets above ``max_sims``, replace episodes/seed."""
+               source: str = "config", chunk_episodes: Optional[int] = None) -> dict:
+    """Command-line overrides: drop budgets above ``max_sims``, replace episodes, seed
+    and chunk_episodes."""
     cfg = json.loads(json.dumps(config))
+    if chunk_episodes is not None:
+        problem = int_problem("chunk_episodes", chunk_episodes, 1, MAX_CHUNK_EPISODES)
+        if problem:
+            raise ConfigError(problem)
+        cfg["chunk_episodes"] = chunk_episodes
     if episodes is not None:
         cfg["episodes"] = episodes
     if seed is not None:
@@ -212,7 +227,8 @@ def validate_cells(cells: Iterable[Cell], source: str = "config") -> None:
 
 
 def prepare(config, max_sims: Optional[int] = None, episodes: Optional[int] = None,
-            seed: Optional[int] = None, source: Optional[str] = None):
+            seed: Optional[int] = None, source: Optional[str] = None,
+            chunk_episodes: Optional[int] = None):
     """(cells, normalised config) from a TOML path or a raw config dict, fully validated."""
     if isinstance(config, (str, os.PathLike)):
         source = source or str(config)
@@ -220,7 +236,7 @@ def prepare(config, max_sims: Optional[int] = None, episodes: Optional[int] = No
     else:
         source = source or "config"
         cfg = parse_config(config, source)
-    cfg = cap_config(cfg, max_sims, episodes, seed, source)
+    cfg = cap_config(cfg, max_sims, episodes, seed, source, chunk_episodes)
     cells = config_cells(cfg, source)
     validate_cells(cells, source)
     return cells, cfg

@@ -4,6 +4,8 @@ per-episode traces without padding and the intention summary of a cell.
     episode_traces(domain, res) -> [trace, ...]   the run JSON's "traces" (``--traces``)
     intention_summary(domain, res) -> {VARIABLE: {"accuracy", "log_loss", "brier",
         "lead_time", "needs", "recognised"}}   the run JSON's "intentions" (always)
+    intention_columns(domain, res) -> {VARIABLE: {metric: [per episode]}}
+        the run JSON's "episode_intentions", from which merged parts recompute it
 
 A trace has, per real step: the action and its name, the observation, the reward, the
 true worker activity, the root's visits and mean values per action (None where untried),
@@ -41,13 +43,25 @@ def _blocks(domain, r) -> list:
             for e, n in enumerate(r["steps"].tolist())]
 
 
-def intention_summary(domain, res) -> dict:
-    """The cell's intention metrics (means over episodes), {} without variables."""
+def intention_columns(domain, res) -> dict:
+    """Each episode's intention metrics as columns ({name: {metric: [per episode]}},
+    NaN as None; {} without variables): what a cell keeps so that merged parts give
+    the same cell metrics as one run."""
     r = _host(res)
     if not intentions.variables(domain):
         return {}
-    per_episode = [intentions.episode_metrics(b) for b in _blocks(domain, r)]
-    return _finite_or_none(intentions.cell_metrics(per_episode))
+    return intentions.episode_columns(intentions.episode_metrics(b)
+                                      for b in _blocks(domain, r))
+
+
+def intention_summary(domain, res) -> dict:
+    """The cell's intention metrics (means over episodes), {} without variables."""
+    return summary_from_columns(intention_columns(domain, res))
+
+
+def summary_from_columns(columns: dict) -> dict:
+    """The cell's intention metrics from :func:`intention_columns` (NaN as None)."""
+    return _finite_or_none(intentions.cell_metrics_from_columns(columns))
 
 
 def episode_traces(domain, res) -> list:

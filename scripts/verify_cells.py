@@ -6,7 +6,8 @@
 
 A change meant to be behaviour-preserving (a faster domain step, a new schedule of the
 lanes) must reproduce every committed cell bit for bit: same per-episode discounted
-returns, undiscounted returns and step counts. Prints one line per cell (IDENTICAL, or
+returns, undiscounted returns and step counts (and, in schema-2 files, terminal and
+belief-empty flags and intention metrics). Prints one line per cell (IDENTICAL, or
 DIFFERENT with the number of differing episodes and the largest return difference) and
 exits with 1 if any cell differs, 2 if a file cannot be used.
 """
@@ -24,7 +25,16 @@ use_all_cpu_cores()
 from airec_jax import sweep  # noqa: E402
 from airec_jax.runner import run_cell  # noqa: E402
 
-COMPARED = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
+# Per-episode results compared (those the file keeps: schema-1 files have the first
+# three; schema 2 adds the terminal and belief-empty flags and the intention metrics).
+COMPARED = sweep.EPISODE_ARRAYS + (sweep.EPISODE_COLUMNS,)
+
+
+def _episode(rec, key, i):
+    """Episode i of a per-episode list, or of every intention column."""
+    if key == sweep.EPISODE_COLUMNS:
+        return {v: {m: col[i] for m, col in cols.items()} for v, cols in rec[key].items()}
+    return rec[key][i]
 
 
 def main():
@@ -47,8 +57,9 @@ def main():
                        cell["episodes"], cell["seed"], particles=cell["particles"],
                        first_episode=cell["first_episode"], **cell["options"])
         wall = time.perf_counter() - t0
+        keys = [k for k in COMPARED if k in rec]
         bad = [i for i in range(len(rec["episode_returns"]))
-               if any(new[k][i] != rec[k][i] for k in COMPARED)]
+               if any(_episode(new, k, i) != _episode(rec, k, i) for k in keys)]
         if bad:
             differing += 1
             worst = max(abs(new["episode_returns"][i] - rec["episode_returns"][i]) for i in bad)

@@ -17,12 +17,20 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def fake_cell(out, domain, setting, planner, sims, mean, se=1.0, episodes=100):
+    """A consistent cell file whose returns have this mean and standard error (half the
+    episodes at mean + d, half at mean - d; ``episodes`` even)."""
+    from airec_jax.sweep_cells import cell_statistics
     rec = {k: 0.0 for k in sweep.CSV_COLUMNS}
     cell = sweep.Cell(domain, setting, planner, sims, episodes, 0)
+    d = se * episodes ** 0.5
+    returns = [mean + d, mean - d] * (episodes // 2)
+    arrays = {"episode_returns": returns, "episode_undiscounted_returns": returns,
+              "episode_steps": [10] * episodes, "episode_terminal": [False] * episodes,
+              "episode_belief_empty": [False] * episodes, "episode_intentions": {}}
     rec.update(domain=domain, setting=setting, planner=planner, sims=sims,
-               episodes=episodes, seed=0, discounted_return_mean=mean,
-               discounted_return_se=se, belief_empty_episodes=0, git_commit="g",
-               jax_version="j", device="cpu", cell=cell.identity(), cell_hash=cell.hash)
+               episodes=episodes, seed=0, git_commit="g", jax_version="j", device="cpu",
+               cell=cell.identity(), cell_hash=cell.hash, **arrays,
+               **cell_statistics(arrays))
     write_json_atomic(sweep.cell_path(str(out), cell), rec)
 
 

@@ -17,6 +17,7 @@ from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_arg
 
 from airec_jax import presets, sweep
 from airec_jax.config import ConfigError
+from airec_jax.sweep_cells import cell_statistics
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TIGER_SIMS = [8, 16, 32]
@@ -254,10 +255,18 @@ def test_summary_csv_matches_cell_files(killed_and_resumed):
 
 # ---- in-process: executors, ordering, stale cells, the lock, presets -----------------------
 def fake_summary(cell, value=1.0):
+    """What run_cell returns for the part ``cell`` (episodes first_episode.. of it),
+    every episode returning ``value``: consistent, so a sweep can merge and reread it."""
+    from airec_jax.sweep_cells import cell_statistics
+    n = cell.episodes - cell.first_episode
     s = {k: 0.0 for k in sweep.CSV_COLUMNS}
+    arrays = {"episode_returns": [value] * n, "episode_undiscounted_returns": [value] * n,
+              "episode_steps": [1] * n, "episode_terminal": [True] * n,
+              "episode_belief_empty": [False] * n, "episode_intentions": {}}
     s.update(domain=cell.domain, setting=cell.setting, planner=cell.planner, sims=cell.sims,
-             episodes=cell.episodes, seed=cell.seed, discounted_return_mean=value,
-             belief_empty_episodes=0, git_commit="g", jax_version="j", device="d")
+             episodes=n, seed=cell.seed, first_episode=cell.first_episode,
+             git_commit="g", jax_version="j", device="d", **arrays,
+             **cell_statistics(arrays))
     return s
 
 
@@ -295,13 +304,18 @@ def test_pluggable_executors_and_stale_cells(tmp_path, capsys):
     assert ex.seen == ["tiger-default-pomcp-16"]                    # only the missing one
     assert res["tiger-default-pomcp-16"]["discounted_return_mean"] == 2.0
 
-    # another request (these fake cells have no per-episode arrays, so 3 -> 4 episodes
-    # cannot be an extension) is refused before any work, every cell file untouched ...
-    cfg2 = sweep.cap_config(cfg, episodes=4)
+    # more episodes extend each cell: only episode 3 plays
+    ex3 = Imap()
+    res = sweep.run_sweep(sweep.config_cells(sweep.cap_config(cfg, episodes=4)), out,
+                          executor=ex3, progress=False)
+    assert len(ex3.seen) == 3 and all(r["episodes"] == 4 for r in res.values())
+    assert [p["episodes"] for p in res["tiger-default-pomcp-8"]["parts"]] == [3, 1]
+    # another request (another seed) is refused before any work, every file untouched ...
+    cfg2 = sweep.cap_config(cfg, episodes=4, seed=1)
     cells2 = sweep.config_cells(cfg2)
     before = snapshot(out)
     ex2 = Imap()
-    with pytest.raises(sweep.CellConflict, match=r"3 finished cell\(s\).*episodes 3 -> 4"):
+    with pytest.raises(sweep.CellConflict, match=r"3 finished cell\(s\).*seed 0 -> 1"):
         sweep.run_sweep(cells2, out, executor=ex2, config=cfg2, progress=False)
     assert ex2.seen == [] and snapshot(out) == before
     # ... and with force, redone, each old file kept aside
@@ -384,6 +398,7 @@ def test_verify_cells_script_reproduces_and_flags_changes(killed_and_resumed, tm
     script = [sys.executable, os.path.join(REPO, "scripts", "verify_cells.py")]
     rec = json.load(open(path))
     rec["episode_steps"][0] += 1
+    rec.update(cell_statistics(rec))        # tampered consistently: it still reads
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(rec))
     res = subprocess.run(script + [path, str(bad)], capture_output=True, text=True,
