@@ -1,4 +1,5 @@
-"""Particle belief: a fixed-capacity particle array with a count (DOMAINS.md C5).
+"""Particle belief: a fixed-capacity particle array with a count
+(docs/models.md#belief-update-and-local-moves).
 
 After a real step (a, z) the next belief is either
   * "tree" (the model's convention): the states stored by simulations that passed the

@@ -1,5 +1,6 @@
-"""One episode's real step and its records (DOMAINS.md C2, C5, C7), shared by every
-episode runner (:mod:`airec_jax.stream`, :mod:`airec_jax.reference`,
+"""One episode's real step and its records (docs/models.md#episode-discount-and-horizon,
+docs/models.md#belief-update-and-local-moves, docs/models.md#search-and-statistics),
+shared by every episode runner (:mod:`airec_jax.stream`, :mod:`airec_jax.reference`,
 :mod:`airec_jax.lockstep`); running and batching episodes is theirs.
 
 One episode: for t < max_steps: search from the particle belief, take the final action

@@ -1,7 +1,9 @@
 """Worker-model fitting: maximum-likelihood expertise and perception accuracy from traces.
 
-Maintenance only (the domain with worker parameters, DOMAINS.md A2/A4). The likelihood is
-an *exact* HMM forward pass over the worker's hidden state given the robot's actions:
+Maintenance only (the domain with worker parameters,
+docs/models.md#maintenance-worker-policy and docs/models.md#maintenance-observations). The
+likelihood is an *exact* HMM forward pass over the worker's hidden state given the robot's
+actions:
 
 * Hidden state: the 10 head bits of the compact state (act, pose, out, ok[2], insp[2]).
   A tick reads only these and present[0..2] (see ``domains.maintenance.compact_tick``);
@@ -52,7 +54,7 @@ from domains import maintenance as mt
 
 PARAMS = ("expertise", "accuracy")
 N_PRESENT = 8                     # present[0..2]: the tools a tick reads
-FIELD_SIZES = (5, 2, 4)           # act, pose, out (DOMAINS.md A4)
+FIELD_SIZES = (5, 2, 4)           # act, pose, out (docs/models.md#maintenance-observations)
 
 
 class FitError(ValueError):
@@ -70,7 +72,7 @@ def _head_fields(h):
 
 
 def initial_heads():
-    """The 4 equally likely initial heads (DOMAINS.md A1)."""
+    """The 4 equally likely initial heads (docs/models.md#maintenance-initial-state)."""
     return [_head(mt.NONE, mt.BOARD, mt.OUT_NONE, o0, o1) for o0 in (0, 1) for o1 in (0, 1)]
 
 

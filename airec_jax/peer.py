@@ -45,8 +45,9 @@ MISMATCH_NOTES = {
         "pomdp_py simulation does more model steps than ours, which stop at termination).",
         "Tree reuse: pomdp_py keeps the subtree root->a->o after each real step (Silver & "
         "Veness), so its next search adds N simulations to the statistics already there; "
-        "ours discards the tree (DOMAINS.md C5.5), so each search has exactly N. "
-        "--peer-tree-reuse off makes pomdp_py start every search on a fresh tree too.",
+        "ours discards the tree (docs/models.md#search-and-statistics), so each search "
+        "has exactly N. --peer-tree-reuse off makes pomdp_py start every search on a "
+        "fresh tree too.",
         "Child belief nodes: pomdp_py creates one on the first visit of (a, o) (Silver & "
         "Veness); ours by default only from the second visit of the action (expand_after=1, "
         "the team's model).",

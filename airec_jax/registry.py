@@ -35,9 +35,11 @@ def _table():
         },
         "assembly": {
             "default": DomainSpec(assembly.Assembly(assembly.MODEL_LAYOUT), {},
-                                  "the model's 7-container layout (DOMAINS.md B)"),
+                                  "the model's 7-container layout "
+                                  "(docs/models.md#assembly-layouts)"),
             "paper": DomainSpec(assembly.Assembly(assembly.PAPER_LAYOUT), {},
-                                "the paper's 6-container layout (DOMAINS.md section 5)"),
+                                "the paper's 6-container layout "
+                                "(docs/models.md#assembly-layouts)"),
         },
         "tiger": {"default": DomainSpec(tiger.Tiger(), {}, "Kaelbling et al. 1998")},
         "rocksample": {

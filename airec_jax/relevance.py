@@ -1,4 +1,8 @@
-"""Relevance: PGS reward shaping, the PGS rollout policy and IRE (DOMAINS.md A7, B7, C6, C8).
+"""Relevance: PGS reward shaping, the PGS rollout policy and IRE.
+
+See docs/models.md#pgs-shaping, docs/models.md#pgs-rollout-policy, docs/models.md#ire and,
+per domain, docs/models.md#maintenance-pgs, docs/models.md#maintenance-ire,
+docs/models.md#assembly-pgs and docs/models.md#assembly-ire.
 
 All functions act on one particle / one episode and are vmapped by the callers.
 """
@@ -75,7 +79,8 @@ def empty_table(domain):
 
 
 def revise_features(domain, knobs, key, table):
-    """After a real step: feature on/off from the table, then the table reset (C8).
+    """After a real step: feature on/off from the table, then the table reset
+    (docs/models.md#ire).
 
     Returns (feature_on bool[F], table')."""
     n, s = table
@@ -93,7 +98,8 @@ def revise_features(domain, knobs, key, table):
 
 
 def final_action_mask(domain, feature_on):
-    """Actions allowed at the final root choice with IRE on (DOMAINS.md C8, quirk Q18).
+    """Actions allowed at the final root choice with IRE on (docs/models.md#ire,
+    docs/models.md#assembly-ire).
 
     The model removes the inactive actions, listed in table order, with a merge walk that
     assumes sorted lists: an inactive action is removed only if it is larger than every

@@ -8,10 +8,10 @@ insert at most one node with one scatter. The tree is the carry of a ``fori_loop
 static trip count, so under ``vmap`` it is never ``select``-ed per iteration; only the
 small descent and rollout carries live in data-dependent ``while_loop``s.
 
-Conventions (DOMAINS.md C3/C4): a child belief node is created only if the action node had
-been visited before this visit and the step was not terminal, and it is descended into at
-once; depth cap D = floor(log 0.01 / log gamma); Q is the plain mean; the final action is
-the argmax of the mean Q with random ties.
+Conventions (docs/models.md#search-and-statistics): a child belief node is created only if
+the action node had been visited before this visit and the step was not terminal, and it
+is descended into at once; depth cap D = floor(log 0.01 / log gamma); Q is the plain mean;
+the final action is the argmax of the mean Q with random ties.
 """
 from __future__ import annotations
 

@@ -205,5 +205,6 @@ def add_backup(tree, table, b: Backup, at=()):
 
 
 def final_action(domain, key, tree, legal):
-    """argmax of the root's mean Q over ``legal`` (DOMAINS.md C4), random ties."""
+    """argmax of the root's mean Q over ``legal`` (docs/models.md#search-and-statistics),
+    random ties."""
     return tree_lib.argmax_random_ties(key, tree_lib.q_values(tree, ROOT), legal)

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 
 EMPTY = -1          # empty hash slot / no child
 ROOT = 0
-UNVISITED_BONUS = 1e10   # UCB value of an action with n_a = 0 (DOMAINS.md C3)
+UNVISITED_BONUS = 1e10   # UCB value of an action with n_a = 0
+                         # (docs/models.md#search-and-statistics)
 
 
 @chex.dataclass(frozen=True)

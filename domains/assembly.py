@@ -1,16 +1,18 @@
-"""Assembly domain, exactly as DOMAINS.md Part B (quirks included).
+"""Assembly domain, exactly as docs/models.md#assembly (quirks included).
 
 Two trucks are built part by part from numbered containers and then glued; the robot
 perceives the worker, inspects the truck (glue type) or a container (empty?), brings glue
-or restocks containers. Two layouts (DOMAINS.md section 5): ``MODEL_LAYOUT`` (7 containers,
-the one the model runs and the default) and ``PAPER_LAYOUT`` (6 containers, the paper's text).
+or restocks containers. Two layouts (docs/models.md#assembly-layouts): ``MODEL_LAYOUT``
+(7 containers, the one the model runs and the default) and ``PAPER_LAYOUT`` (6 containers,
+the paper's text).
 
 State (int32[13 + 4*Kc], Kc = number of containers; 41 for the model layout):
 ``[act, pose, out, cur, glue, type0, type1, asm0, asm1, done0, done1, stock[Kc],
 needed[Kc], eflag[Kc], active[Kc], d0, d1]``. ``glue`` is -1 (none) or the glue type held;
 ``d[i]`` is the signed count of informative truck-type readings ("0" minus "1"), an exact
 replacement for the model's P0 = 1/(1 + ((1-a)/a)^d). The dead variables (P(empty) and its
-likelihoods, the type latch) are dropped (DOMAINS.md B1, Q15: nothing reads them).
+likelihoods, the type latch) are dropped (nothing reads them;
+docs/models.md#assembly-state).
 
 Every robot step holds exactly one worker tick, and the worker is deterministic, so a step
 needs only 3 uniforms (one noisy reading) and a local move 9; each is one random call.
@@ -35,7 +37,8 @@ NUM_ACTIVITIES = 4
 NO_GLUE = -1
 CAPACITY, REFILL = 15, 5
 ENTROPY_LIMIT = 0.5          # bits; the truck type is "certain" at or below it
-NUM_PARTICLE_CONTAINERS = 5  # IRE features 2..6 only reach the particles (quirk Q17)
+NUM_PARTICLE_CONTAINERS = 5  # IRE features 2..6 only reach the particles
+                             # (docs/models.md#assembly-ire)
 
 # Pose: 0 none, 1 + g glue type g, 3 + k container k.
 POSE_NONE, POSE_GLUE0, POSE_CONTAINER0 = 0, 1, 3
@@ -51,14 +54,15 @@ PERCEIVE, INSPECT_TRUCK, INSPECT0 = 0, 1, 2
 
 # The model's P0 = L0/(L0 + L1) is a double; it is exactly 1 once ((1-a)/a)^d <= 2^-53 and
 # exactly 0 once 1/(1 + ((1-a)/a)^d) underflows, and its entropy is then undefined, which
-# the model counts as uncertain (DOMAINS.md B6). In log space t = d*ln((1-a)/a):
+# the model counts as uncertain (docs/models.md#assembly-truck-type-evidence). In log
+# space t = d*ln((1-a)/a):
 _T_P0_ONE = -53.0 * math.log(2.0)
 _T_P0_ZERO = 1074.0 * math.log(2.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """A truck/container layout (DOMAINS.md section 5). Both trucks need glue.
+    """A truck/container layout (docs/models.md#assembly-layouts). Both trucks need glue.
 
     parts: per truck (exactly 2), the containers of its parts in assembly order.
     stock: initial stock per container (capacity 15).
@@ -149,8 +153,8 @@ class Assembly(Domain):
                      evidence0=evidence0, state_size=evidence0 + 2)
 
         names = layout.container_names or tuple(f"container {k}" for k in range(kc))
-        # IRE (DOMAINS.md B7): feature 0/1 = glue type, 2+k = container k; table order
-        # (glue 0), (glue 1), then per container (inspect k), (restock k).
+        # IRE (docs/models.md#assembly-ire): feature 0/1 = glue type, 2+k = container k;
+        # table order (glue 0), (glue 1), then per container (inspect k), (restock k).
         self._derive(
             action_names=(("perceive", "inspect truck")
                           + tuple(f"inspect {n}" for n in names)
@@ -175,7 +179,8 @@ class Assembly(Domain):
         return f"<Assembly {self.layout.name}>"
 
     def default_params(self):
-        return {"accuracy": 0.85, "expertise": 0.75}   # expertise is unused (B2)
+        # expertise is unused (docs/models.md#assembly-worker-policy)
+        return {"accuracy": 0.85, "expertise": 0.75}
 
     # ---- state packing ------------------------------------------------------------------
     def unpack(self, s):
@@ -209,7 +214,8 @@ class Assembly(Domain):
         return (2 * self.num_poses * act + 2 * pose + out).astype(jnp.int32)
 
     def uncertain(self, d, params):
-        """Is a truck with evidence count d uncertain, H2(P0) > 0.5 bit (B6)?"""
+        """Is a truck with evidence count d uncertain, H2(P0) > 0.5 bit
+        (docs/models.md#assembly-truck-type-evidence)?"""
         a = params["accuracy"]
         t = jnp.where(d == 0, 0.0, d * jnp.log((1.0 - a) / a))   # P0 = 1/(1 + e^t)
         tc = jnp.clip(t, -100.0, 100.0)
@@ -218,7 +224,8 @@ class Assembly(Domain):
         return (h_bits > ENTROPY_LIMIT) | undefined
 
     def _informative(self, f):
-        """Truck inspection is accurate iff truck cur is >= 50 % assembled (Q13)."""
+        """Truck inspection is accurate iff truck cur is >= 50 % assembled
+        (docs/models.md#assembly-differences-and-quirks)."""
         cur = f["cur"]
         return 2 * _pick(f["asm"], cur) >= _pick(jnp.asarray(self._nparts), cur)
 
@@ -228,7 +235,8 @@ class Assembly(Domain):
         return self.initial_state(types)
 
     def initial_state(self, types):
-        """The initial state for given glue types (int[2]); B1's only randomness."""
+        """The initial state for given glue types (int[2]), the only randomness of the
+        initial state (docs/models.md#assembly-initial-state)."""
         kc = self.num_containers
         z2, zk = jnp.zeros((2,), jnp.int32), jnp.zeros((kc,), jnp.int32)
         i32 = jnp.int32
@@ -239,7 +247,8 @@ class Assembly(Domain):
             active=jnp.ones((kc,), jnp.int32), d=z2))
 
     def worker_tick(self, s, params):
-        """One (deterministic) worker tick, DOMAINS.md B2. Returns (state', w, terminal)."""
+        """One (deterministic) worker tick (docs/models.md#assembly-worker-policy). Returns
+        (state', w, terminal)."""
         f, w, terminal = self._tick(self.unpack(s))
         return self.pack(f), w, terminal
 
@@ -305,7 +314,8 @@ class Assembly(Domain):
         return self.pack(f), z, r, done
 
     def _step(self, u, f, action, params):
-        """DOMAINS.md B3 on given uniforms u[0..2], over unpacked fields."""
+        """The step of docs/models.md#assembly-actions-and-step on given uniforms u[0..2],
+        over unpacked fields."""
         kc = self.num_containers
         action = jnp.asarray(action, jnp.int32)
         is_truck = action == INSPECT_TRUCK
@@ -337,7 +347,8 @@ class Assembly(Domain):
         r = r + w
 
         # Knowledge: a failed assembly makes its container needed; the defective empty
-        # flag marks container 0 whenever any container is empty (quirk Q14).
+        # flag marks container 0 whenever any container is empty
+        # (docs/models.md#assembly-differences-and-quirks).
         failed_at = ((f["act"] == ASSEMBLE) & (f["out"] == FAIL)
                      & (jnp.arange(kc) == f["pose"] - POSE_CONTAINER0))
         any_empty = functools.reduce(operator.or_, [f["stock"][i] == 0 for i in range(kc)])
@@ -349,7 +360,8 @@ class Assembly(Domain):
         return jnp.ones((self.num_actions,), bool)
 
     def local_move(self, key, prev_state, action, obs, params):
-        """DOMAINS.md B8: one step with the real action, then T0/T1/T2, validate."""
+        """One step with the real action, then T0/T1/T2, validate
+        (docs/models.md#assembly-local-move)."""
         kc = self.num_containers
         u = jax.random.uniform(key, (self.STEP_UNIFORMS + self.MOVE_UNIFORMS,))
         action = jnp.asarray(action, jnp.int32)
@@ -395,7 +407,7 @@ class Assembly(Domain):
     def worker_activity(self, state):
         return state[ACT]
 
-    # ---- relevance (DOMAINS.md B7) ---------------------------------------------------
+    # ---- relevance (docs/models.md#assembly-pgs, docs/models.md#assembly-ire) --------
     def _uncertain_truck(self, f, truck, params):
         return self.uncertain(_pick(f["d"], truck), params).astype(jnp.float32)
 
@@ -420,13 +432,14 @@ class Assembly(Domain):
         return delta.astype(jnp.float32)
 
     def pgs_candidates(self, state, params):
-        """Perceive, both glues and the active restocks; never an inspection (Q19)."""
+        """Perceive, both glues and the active restocks; never an inspection
+        (docs/models.md#assembly-pgs)."""
         kc = self.num_containers
         return jnp.concatenate([jnp.ones((1,), bool), jnp.zeros((1 + kc,), bool),
                                 jnp.ones((2,), bool), self.active(state) == 1])
 
     def apply_features(self, state, feature_on):
-        n = min(NUM_PARTICLE_CONTAINERS, self.num_containers)   # quirk Q17
+        n = min(NUM_PARTICLE_CONTAINERS, self.num_containers)   # (docs/models.md#assembly-ire)
         flags = jnp.asarray(feature_on)[2:2 + n].astype(jnp.int32)
         return state.at[self.active0:self.active0 + n].set(flags)
 

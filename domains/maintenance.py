@@ -1,7 +1,8 @@
-"""Maintenance domain, exactly as DOMAINS.md Part A (quirks included).
+"""Maintenance domain, exactly as docs/models.md#maintenance (quirks included).
 
 State (int32[25]): [act, pose, out, ok0, ok1, insp0, insp1, present0..5, needed0..5,
-active0..5]. The dead P(needed) variables are dropped (DOMAINS.md A6: nothing reads them).
+active0..5]. The dead P(needed) variables are dropped (nothing reads them;
+docs/models.md#maintenance-differences-and-quirks).
 """
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ NUM_TOOLS = 6
 FETCH_COST = (5, 5, 5, 1, 2, 1)
 MAX_TRAVEL = max(FETCH_COST)
 PERCEIVE = 0
-BRING_OBS = 2    # every bring returns index 2 = <NONE, BOARD, NONE> (quirk Q1)
+BRING_OBS = 2    # every bring returns index 2 = <NONE, BOARD, NONE>
+                 # (docs/models.md#maintenance-observations)
 
 EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
 
@@ -172,19 +174,19 @@ class Maintenance(Domain):
                 | coin(u[1], e).astype(jnp.int32) << 2)
 
     def _tick(self, u, f, params):
-        """One worker tick (DOMAINS.md A2) on unpacked fields: the rules of
-        :meth:`_tick_rules`, evaluated through their table (:func:`compact_tick`).
-        u: float32[2] uniforms. Returns (fields', terminal)."""
+        """One worker tick (docs/models.md#maintenance-worker-policy) on unpacked fields:
+        the rules of :meth:`_tick_rules`, evaluated through their table
+        (:func:`compact_tick`). u: float32[2] uniforms. Returns (fields', terminal)."""
         c, done = compact_tick(compact(f), self._coins(u, params), False)
         return expand(c, f["active"]), done
 
     @staticmethod
     def _tick_rules(coins, f):
-        """One worker tick (DOMAINS.md A2), as written in the model: transition, outcome,
-        needed bookkeeping. coins: the three draws (u[0] < 0.5, u[0] < e, u[1] < e) as
-        bools; f: unpacked fields. Returns (fields', terminal, req) with req the tool the
-        new activity requires (-1: none). The planner runs it through its table
-        (:func:`tick_table`); tests check the two agree."""
+        """One worker tick (docs/models.md#maintenance-worker-policy), as written in the
+        model: transition, outcome, needed bookkeeping. coins: the three draws (u[0] < 0.5,
+        u[0] < e, u[1] < e) as bools; f: unpacked fields. Returns (fields', terminal, req)
+        with req the tool the new activity requires (-1: none). The planner runs it through
+        its table (:func:`tick_table`); tests check the two agree."""
         c_half, c_e0, c_e1 = coins
         act, pose, out = f["act"], f["pose"], f["out"]
         ok0, ok1 = f["ok0"] == 1, f["ok1"] == 1
@@ -277,7 +279,8 @@ class Maintenance(Domain):
         return self.pack(expand(c, f0["active"])), z, r.astype(jnp.float32), done
 
     def local_move(self, key, prev_state, action, obs, params):
-        """DOMAINS.md A8: step, flip one element's ok, one extra tick, validate."""
+        """Step, flip one element's ok, one extra tick, validate
+        (docs/models.md#maintenance-local-move)."""
         u = jax.random.uniform(key, (self.STEP_UNIFORMS + 6,))
         s, _, _, _ = self._step(u[:self.STEP_UNIFORMS], prev_state, action, params)
         f = self.unpack(s)
@@ -293,7 +296,7 @@ class Maintenance(Domain):
     def worker_activity(self, state):
         return state[ACT]
 
-    # ---- relevance (DOMAINS.md A7) ---------------------------------------------------
+    # ---- relevance (docs/models.md#maintenance-pgs, docs/models.md#maintenance-ire) --
     def pgs(self, state, params):
         needed = state[NEEDED0:NEEDED0 + NUM_TOOLS] == 1
         present = state[PRESENT0:PRESENT0 + NUM_TOOLS] == 1
@@ -309,11 +312,11 @@ class Maintenance(Domain):
 
     def pgs_lookahead(self, key, state, params):
         """PGS look-ahead scores v_a = p(s) + delta(s, a, s'_a), float32[A], with the same
-        distribution as stepping a copy per action (DOMAINS.md A7), but cheaper:
-        perceive scores delta = 0; bringing a present tool, or a tool that can never be
-        needed (hammer, drill, pliers), scores -1 without simulation; for the useful
-        tools only the travel ticks can make them needed (the tool is present from the
-        delivery on), so each gets its own independent simulation of those ticks."""
+        distribution as stepping a copy per action (docs/models.md#maintenance-pgs), but
+        cheaper: perceive scores delta = 0; bringing a present tool, or a tool that can
+        never be needed (hammer, drill, pliers), scores -1 without simulation; for the
+        useful tools only the travel ticks can make them needed (the tool is present from
+        the delivery on), so each gets its own independent simulation of those ticks."""
         f = self.unpack(state)
         u = jax.random.uniform(key, (3, MAX_TRAVEL, 2))
         useful = jnp.arange(3)
@@ -345,7 +348,8 @@ class Maintenance(Domain):
     # "faulty": which elements are not OK now, (1 - ok0) + 2 (1 - ok1) (a repair moves it
     # towards "neither"). "tool": the tool the worker's current activity requires while it
     # is absent (what the worker lacks right now; the tick that enters such an activity is
-    # the one that marks it needed, DOMAINS.md A2 stage iii), -1 when it lacks none.
+    # the one that marks it needed, stage iii of docs/models.md#maintenance-worker-policy),
+    # -1 when it lacks none.
     intention_variables = (("faulty", ("neither", "board", "compartment", "both")),
                            ("tool", ("screwdriver", "multimeter", "part")))
     intention_needs = ("tool",)

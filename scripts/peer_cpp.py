@@ -8,11 +8,12 @@
 SOURCE_DIR is a local copy of the folder src/rageplan of DFKI-NI/intention_recognition_ros
 (nothing of it enters this repository). It is copied to ~/.cache/airec_jax/peer_cpp/<hash>
 (--cache-dir), patched there (Assembly's two per-truck glue flags set to true, and the
-start-state reset of DOMAINS.md Q27) and built with g++ -O3 (no ROS needed). Then, per cell
-and repeat, the C++ runs (taskset --cpp-core), then ours (`airec run`, one JAX CPU device,
-taskset --our-core), alternating; the fastest wall time of the repeats is kept. Ours is
-timed without compilation (reported apart). It prints, per cell, both wall times, the ratio
-ours/C++ and both discounted returns (mean +- SE over episodes).
+start-state reset of docs/models.md#assembly-differences-and-quirks) and built with g++ -O3
+(no ROS needed). Then, per cell and repeat, the C++ runs (taskset --cpp-core), then ours
+(`airec run`, one JAX CPU device, taskset --our-core), alternating; the fastest wall time
+of the repeats is kept. Ours is timed without compilation (reported apart). It prints, per
+cell, both wall times, the ratio ours/C++ and both discounted returns (mean +- SE over
+episodes).
 
 Default budgets: Maintenance 1024 sims, Assembly 8192 sims (--sims overrides all; a power
 of two). Bad input, a failed build or a failed run: one line, exit 2.

@@ -1,4 +1,5 @@
-"""Assembly domain against DOMAINS.md Part B, its quirks and the Appendix cross-checks."""
+"""Assembly domain against docs/models.md#assembly, its quirks and the cross-checks of
+docs/models.md#assembly-reference-values."""
 import functools
 
 import jax
@@ -73,7 +74,7 @@ def test_initial_distribution_is_the_four_type_combinations():
     assert np.all(rest == rest[0])
 
 
-# ---- Appendix cross-checks -------------------------------------------------------------
+# ---- cross-checks (docs/models.md#assembly-reference-values) ---------------------------
 def scripted(domain, glue_steps, restocks, types, steps=30):
     """Perceive everywhere except: bring glue type[i] at glue_steps[i]; restock {t: k}."""
     g0, g1 = glue_steps

@@ -1,7 +1,9 @@
 """Golden traces: scripted flawless episodes of Maintenance and Assembly, followed robot
-step by robot step against states written out by hand from DOMAINS.md's rules (A2-A5,
-B2-B5), so a rule change that leaves the episode's return unchanged (a swap of two parts
-in a truck's order, a tool's bookkeeping) still fails (issue #11 item 6).
+step by robot step against states written out by hand from the rules
+(docs/models.md#maintenance-worker-policy to #maintenance-termination,
+docs/models.md#assembly-worker-policy to #assembly-termination), so a rule change that
+leaves the episode's return unchanged (a swap of two parts in a truck's order, a tool's
+bookkeeping) still fails (issue #11 item 6).
 
 Perception accuracy 1.0 makes every perceive exact, so the observations are pinned too.
 """
@@ -38,7 +40,8 @@ def play(domain, params, state, actions, seed):
 # accuracy 1.0: the only random draws left are the poses of NONE -> INSPECT ticks, at
 # steps 0 and 6. The trace below is for the draws BOARD then COMPARTMENT; the robot brings
 # each tool in the step after the worker failed for lack of it (a tool is "needed" only
-# after a failure, A6, so that is the earliest it pays +5).
+# after a failure, docs/models.md#maintenance-differences-and-quirks, so that is the
+# earliest it pays +5).
 M = mt.Maintenance()
 M_PARAMS = M.make_params(expertise=1.0, accuracy=1.0)
 I, S, R, D, N0 = mt.INSPECT, mt.SCREW, mt.REPLACE, mt.DONE, mt.NONE
@@ -100,7 +103,8 @@ def test_maintenance_flawless_episode_golden_trace():
                tuple(np.asarray(f["present"][:3]).tolist()),
                tuple(np.asarray(f["needed"][:3]).tolist()), d)
         assert got == want, f"step {t}: got {got}, want {want}"
-        # Tools 3-5 are never brought and can never be needed (A6).
+        # Tools 3-5 are never brought and can never be needed
+        # (docs/models.md#maintenance-differences-and-quirks).
         assert np.asarray(f["present"][3:]).tolist() == [0, 0, 0]
         assert np.asarray(f["needed"][3:]).tolist() == [0, 0, 0]
     ret = sum(GAMMA ** t * x[1] for t, x in enumerate(M_TRACE))
@@ -109,8 +113,9 @@ def test_maintenance_flawless_episode_golden_trace():
 
 
 # ---- Assembly ---------------------------------------------------------------------------
-# The worker is deterministic (B2). Flawless script (B5): perceive everywhere, bring glue
-# type[0] at step 10 and type[1] at step 22, restock the cabin (container 2) at step 16.
+# The worker is deterministic (docs/models.md#assembly-worker-policy). Flawless script
+# (docs/models.md#assembly-rewards): perceive everywhere, bring glue type[0] at step 10
+# and type[1] at step 22, restock the cabin (container 2) at step 16.
 # Step t holds tick t + 1. Truck 0 takes containers 0, 1, 2, 5, 6 (pose 3 + k), truck 1
 # takes 0, 1, 2, 3, 4. Stock starts (2, 2, 1, 1, 1, 1, 1).
 A = asm.Assembly(asm.MODEL_LAYOUT)
@@ -131,7 +136,8 @@ def assembly_trace(t0, t1):
         (0, 7, -0.5, ASM_, 4, 0, -1, (2, 0), (0, 0), (1, 1, 1, 1, 1, 1, 1), 0, False),
         (0, 49, -0.5, NONE_, 4, 0, -1, (2, 0), (0, 0), (1, 1, 1, 1, 1, 1, 1), 0, False),
         # tick 5: part 2 (cabin, pose 5): stock2 1 -> 0; an empty container sets the
-        # defective flag of container 0 (Q14), for good (container 0 is never restocked).
+        # defective flag of container 0 (docs/models.md#assembly-differences-and-quirks),
+        # for good (container 0 is never restocked).
         (0, 9, -0.5, ASM_, 5, 0, -1, (3, 0), (0, 0), (1, 1, 0, 1, 1, 1, 1), 1, False),
         (0, 51, -0.5, NONE_, 5, 0, -1, (3, 0), (0, 0), (1, 1, 0, 1, 1, 1, 1), 1, False),
         # tick 7: part 3 (yellow trailer, container 5, pose 8)
@@ -164,7 +170,8 @@ def assembly_trace(t0, t1):
         # tick 23 (step 22, bring glue type[1], -2): GLUE OK +5, truck 1 done.
         (9 + t1, 1, 3.0, GLUE_, 1 + t1, 1, -1, (5, 5), (1, 1), (0, 0, 4, 0, 0, 0, 0), 1,
          False),
-        # tick 24: both trucks done: NONE, pose 0, terminal (no bonus, B5).
+        # tick 24: both trucks done: NONE, pose 0, terminal (no bonus,
+        # docs/models.md#assembly-termination).
         (0, 61 + 2 * g1, -0.5, NONE_, 0, 1, -1, (5, 5), (1, 1), (0, 0, 4, 0, 0, 0, 0), 1,
          True),
     ]
@@ -185,5 +192,5 @@ def test_assembly_flawless_episode_golden_trace(types):
         assert f["needed"].tolist() == [0] * 7 and f["eflag"][1:].tolist() == [0] * 6
         assert f["type"].tolist() == list(types) and f["d"].tolist() == [0, 0]
     rewards = [row[2] for row in trace]
-    assert sum(rewards) == -6.5                                   # B5
+    assert sum(rewards) == -6.5                   # docs/models.md#assembly-rewards
     assert abs(sum(GAMMA ** t * x for t, x in enumerate(rewards)) - (-4.5124)) < 1e-4

@@ -1,4 +1,5 @@
-"""Maintenance semantics against DOMAINS.md Part A (rewards, noise, terminal rule, worker)."""
+"""Maintenance semantics against docs/models.md#maintenance (rewards, noise, terminal rule,
+worker)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,7 +60,8 @@ def test_bring_multimeter_at_step0_distribution():
     assert set(np.unique(r)) <= {-18, -16, -14, -12, -10, -5, -1, 1, 3}
     assert abs(np.mean(r == -5) - 0.5) < 0.01
     assert bool(jnp.all(z == M.BRING_OBS))
-    # Appendix unit test (b): board first -> -2*5 + 5 and <INSPECT, BOARD, ok0 ? OK : NOT_OK>.
+    # Reference value (docs/models.md#maintenance-reference-values): board first ->
+    # -2*5 + 5 and <INSPECT, BOARD, ok0 ? OK : NOT_OK>.
     m = r == -5
     s1 = np.asarray(s1)[m]
     ok0 = np.asarray(s0)[m, M.OK0]
@@ -75,7 +77,8 @@ def test_bring_hammer_at_step0():
 
 
 def test_unneeded_and_redelivery_cost_minus_10():
-    # Appendix (c): unneeded bring with nothing missing -> -10 (hammer, 1 travel tick).
+    # Unneeded bring with nothing missing -> -10 (hammer, 1 travel tick;
+    # docs/models.md#maintenance-rewards).
     s = make_state(act=M.INSPECT, pose=M.COMPARTMENT, out=M.OK, ok=(1, 1), insp=(0, 1))
     _, _, r, d = step_many(s, 4, n=2000)
     # The worker may finish the compartment; nothing is missing: exactly -10 (no terminal).
@@ -156,7 +159,8 @@ def test_random_policy_matches_model():
 
 
 def test_local_move_after_bring_always_accepted_and_q10():
-    # A completed particle after a bring: stays DONE, non-terminal, forever (Q10).
+    # A completed particle after a bring: stays DONE, non-terminal, forever
+    # (docs/models.md#maintenance-differences-and-quirks).
     s = make_state(act=M.DONE, pose=M.BOARD, out=M.OUT_NONE, ok=(1, 1), insp=(1, 1))
     keys = jax.random.split(jax.random.PRNGKey(8), 500)
     # jitted: an eager vmap of the step compiles each of its primitives apart (~8 s)
@@ -212,7 +216,8 @@ def rules_tick(u, f, e):
 
 
 def rules_step(u, s, action, p):
-    """DOMAINS.md A1-A3 written out with the rules (loops and fields, no table)."""
+    """docs/models.md#maintenance-initial-state to #maintenance-actions-and-step written
+    out with the rules (loops and fields, no table)."""
     f0 = DOM.unpack(s)
     is_bring = action > M.PERCEIVE
     j = jnp.clip(action - 1, 0, 5)

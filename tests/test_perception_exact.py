@@ -1,12 +1,13 @@
 """Perception probabilities pinned exactly, not by sampling (issue #11 item 6).
 
-A reading is a piecewise-constant function of its three uniforms (DOMAINS.md A4/B4: a coin
-u0 < accuracy, a field floor(3 u1), a value floor(size u2)). On the midpoints of a
-20 x 3 x 20 grid every piece gets exactly its share of the 1200 points (0.85 = 17/20, and
-every field size divides 20), so counting readings over the grid gives the observation
-model's probabilities exactly, here times 1200. The domains' own step functions on given
-uniforms (``_step``) are used with their default parameters, so the default accuracy,
-the field sizes, the observation index and the perceived-FAIL penalty are all pinned.
+A reading is a piecewise-constant function of its three uniforms
+(docs/models.md#perception-noise: a coin u0 < accuracy, a field floor(3 u1), a value
+floor(size u2)). On the midpoints of a 20 x 3 x 20 grid every piece gets exactly its share
+of the 1200 points (0.85 = 17/20, and every field size divides 20), so counting readings
+over the grid gives the observation model's probabilities exactly, here times 1200. The
+domains' own step functions on given uniforms (``_step``) are used with their default
+parameters, so the default accuracy, the field sizes, the observation index and the
+perceived-FAIL penalty are all pinned.
 """
 import itertools
 
@@ -100,8 +101,10 @@ def test_assembly_container_inspection_accuracy(stock, want_one):
     (asm.PAPER_LAYOUT, 1, 600), (asm.PAPER_LAYOUT, 2, 1020)])
 def test_assembly_truck_inspection_accuracy_by_progress(layout, parts, want_true):
     # Truck 0 of type 1: the reading is the type w.p. 0.5 below 50 % progress, 0.85 from
-    # 50 % on (B3, Q13): model layout 2 of 5 parts (40 %) vs 3 (60 %), paper layout 1 of 4
-    # (25 %) vs exactly 2 of 4 (50 %, informative: the test is >=).
+    # 50 % on (docs/models.md#assembly-actions-and-step,
+    # docs/models.md#assembly-differences-and-quirks): model layout 2 of 5 parts (40 %) vs
+    # 3 (60 %), paper layout 1 of 4 (25 %) vs exactly 2 of 4 (50 %, informative: the test
+    # is >=).
     dom = A if layout is asm.MODEL_LAYOUT else asm.Assembly(layout)
     s = dom.initial_state(jnp.asarray([1, 0])).at[asm.ASM0].set(parts)
     p = dom.make_params()

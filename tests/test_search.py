@@ -79,7 +79,8 @@ def test_tree_invariants(domain, sims):
 
 @_maint_search
 def test_first_visit_creates_no_child():
-    # Q21: with 7 actions and 7 simulations every root action is tried once: no child.
+    # With 7 actions and 7 simulations every root action is tried once: no child
+    # (docs/models.md#search-and-statistics).
     _, out = run_search(MAINT, 7)
     assert int(out.tree.num_nodes) == 1
     assert not bool(out.d1_valid.any())
@@ -238,11 +239,12 @@ def test_pgs_with_everything_off_equals_pomcp():
 
 @_slow
 def test_tiger_listens_first_and_wins_on_average():
-    # At 1024 sims a fresh tree per step (DOMAINS.md C5.5, no subtree reuse) with
-    # c = reward range (110) and the mean-Q final action opens after a single listen too
-    # often (return ~ 0). pomdp_py's POMCP does the same once its subtree reuse is off
-    # (scripts/peer_pomdp_py.py --peer-tiger terminal --peer-tree-reuse off); from 4096
-    # sims ours listens until confident. See the issue #2 note.
+    # At 1024 sims a fresh tree per step (no subtree reuse,
+    # docs/models.md#search-and-statistics) with c = reward range (110) and the mean-Q
+    # final action opens after a single listen too often (return ~ 0). pomdp_py's POMCP
+    # does the same once its subtree reuse is off (scripts/peer_pomdp_py.py --peer-tiger
+    # terminal --peer-tree-reuse off); from 4096 sims ours listens until confident. See
+    # the issue #2 note.
     cfg = PlannerConfig(num_simulations=4096)
     res = _run(TIGER, cfg, 0, np.arange(200))
     acts = np.asarray(res.actions)

@@ -2,9 +2,10 @@
 
 The other search tests compare the searches with each other (bit for bit) or check
 statistics; a bug shared by both searches, or one that only shifts a number, passes them.
-Here every expected value is derived in the comments from the rules (DOMAINS.md C3, C8):
-UCB scores, a rollout's discounted return, the Q values, visit counts and IRE table after
-1-4 simulations of both searches on a deterministic toy domain, and the IRE revision.
+Here every expected value is derived in the comments from the rules
+(docs/models.md#search-and-statistics, docs/models.md#ire): UCB scores, a rollout's
+discounted return, the Q values, visit counts and IRE table after 1-4 simulations of both
+searches on a deterministic toy domain, and the IRE revision.
 """
 import functools
 import math
@@ -125,8 +126,9 @@ def test_rollout_discounted_return(t, depth, want):
 
 
 # ---- (c) backups of both searches after 1-4 simulations, by hand -----------------------
-# Chain (tests/chain_domain.py), gamma 0.5, one observation, expand_after 1 (DOMAINS.md C3:
-# a child is created on the second visit of its action and descended into at once).
+# Chain (tests/chain_domain.py), gamma 0.5, one observation, expand_after 1
+# (docs/models.md#search-and-statistics: a child is created on the second visit of its
+# action and descended into at once).
 #
 # sim 1: both root actions untried: a random one, a. No child (first visit): the return
 #   is r0(a) + 0.5 * rollout(t=1) = r0(a) + 3, i.e. 4 for action 0 and 6 for action 1.
@@ -222,8 +224,9 @@ def test_backups_after_few_simulations(which, sims, c):
         np.testing.assert_array_equal(q, np.asarray(e["v"][0]) / np.asarray(e["n"][0]))
         np.testing.assert_array_equal(out.table[0], np.asarray(e["tn"], np.float32))
         np.testing.assert_array_equal(out.table[1], np.asarray(e["ts"], np.float32))
-        # Depth-1 particles (C3): each simulation that reached a depth-1 node records its
-        # root action and the state on arrival (t = 1).
+        # Depth-1 particles (docs/models.md#belief-update-and-local-moves): each
+        # simulation that reached a depth-1 node records its root action and the state on
+        # arrival (t = 1).
         for i, a in enumerate(e["d1"]):
             assert bool(out.d1_valid[i]) == (a is not None), (i, out.d1_valid)
             if a is not None:
@@ -231,7 +234,7 @@ def test_backups_after_few_simulations(which, sims, c):
                 assert int(out.d1_obs[i]) == 0
 
 
-# ---- (d) the IRE revision after a real step (DOMAINS.md C8) on given inputs -------------
+# ---- (d) the IRE revision after a real step (docs/models.md#ire) on given inputs ------
 # Assembly's table, entries in table order with their features:
 #   e0 a9 f0 | e1 a10 f1 | e2 a2, e3 a11: f2 | e4 a3, e5 a12: f3 | e6 a4, e7 a13: f4 |
 #   e8 a5, e9 a14: f5 | e10 a6, e11 a15: f6 | e12 a7, e13 a16: f7 | e14 a8, e15 a17: f8.
@@ -259,8 +262,8 @@ def test_ire_revision_by_hand(rate):
     assert np.asarray(on).astype(int).tolist() == FEATURE_ON
     np.testing.assert_array_equal(np.asarray(n2), (np.asarray(TABLE_N) > 0).astype(np.float32))
     np.testing.assert_array_equal(np.asarray(s2), np.asarray(RAW_MEAN, np.float32) * rate)
-    # Final root choice (quirk Q18): the inactive entries in table order are a10, a3, a12,
-    # a5, a14, a8, a17; the merge walk removes an action only if it exceeds every inactive
-    # action listed before it: 10, 12, 14, 17 go, 3, 5, 8 stay.
+    # Final root choice (docs/models.md#assembly-ire): the inactive entries in table order
+    # are a10, a3, a12, a5, a14, a8, a17; the merge walk removes an action only if it
+    # exceeds every inactive action listed before it: 10, 12, 14, 17 go, 3, 5, 8 stay.
     mask = np.asarray(relevance.final_action_mask(ASM, on))
     assert np.flatnonzero(~mask).tolist() == [10, 12, 14, 17]
