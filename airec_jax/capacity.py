@@ -86,9 +86,10 @@ def particles(cfg, knobs):
 
 
 def transforms(cfg, knobs):
-    """The local-move top-up K = max(1, P // 16) (config.num_transforms' rule)."""
+    """The local-move top-up K = max(1, P // 16) (:func:`airec_jax.config.transforms_for`,
+    of the traced P when it is there)."""
     if PARTICLES in knobs:
-        import jax.numpy as jnp
-        return jnp.maximum(1, knobs[PARTICLES] // 16)
+        from airec_jax.config import transforms_for
+        return transforms_for(knobs[PARTICLES])
     return cfg.num_transforms
 

@@ -8,11 +8,25 @@ serves every alpha, tau, exploration constant, expertise and seed.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from typing import Optional
 
 # PLANNERS, BELIEF_UPDATES, SHAPING_MODES and ConfigError are re-exported (old imports).
 from airec_jax.options import (BELIEF_UPDATES, CONFIG_OPTIONS, KNOB_NAMES,  # noqa: F401
                                OPTIONS, PLANNERS, SHAPING_MODES, ConfigError, role)
+
+
+def transforms_for(particles):
+    """K = max(1, P // 16): the local-move transforms that top up a belief of P particles
+    each real step (P / 16 in the C++ planner: ``TransformDoubles = -4``). The one place
+    the rule is written: :attr:`PlannerConfig.num_transforms` (static, a Python int) and
+    :func:`airec_jax.capacity.transforms` (P traced, an int32 of a bucket executable)
+    both call it."""
+    k = particles // 16
+    if isinstance(k, numbers.Integral):
+        return max(1, k)
+    import jax.numpy as jnp
+    return jnp.maximum(1, k)
 
 
 class _PlannerConfigMethods:
@@ -53,7 +67,7 @@ class _PlannerConfigMethods:
 
     @property
     def num_transforms(self) -> int:
-        return max(1, self.particles // 16)
+        return transforms_for(self.particles)
 
     @property
     def belief_capacity(self) -> int:

@@ -15,23 +15,27 @@ How the C++ planner is driven (facts read off its ``main.cpp`` / ``Parser.h`` /
 * simulations = particles = ``2 ** minDoubles`` (``minDoubles == maxDoubles``), so budgets
   must be powers of two; transforms = sims / 16 (its ``TransformDoubles = -4``).
 * planner: ``--rolloutKnowledge 1 --fTable 0`` is POMCP, ``3 0`` is the PGS planner
-  (shaping + PGS rollouts), ``3 1`` is RAGE (PGS + IRE), as DOMAINS.md C1.
+  (shaping + PGS rollouts), ``3 1`` is RAGE (PGS + IRE), as in
+  docs/models.md#search-and-statistics.
 * ``--runs`` episodes of at most ``--numSteps 100`` steps; ``--timeout`` seconds caps the
   whole run (we pass a large value so no episode is cut).
 * the seed is fixed: every problem constructor calls ``RandomSeed(0)``; one stream for all
-  episodes (DOMAINS.md C9). Ours gets ``--seed``; the two streams differ anyway.
+  episodes (docs/models.md#search-and-statistics). Ours gets ``--seed``; the two streams
+  differ anyway.
 * it prints ``Discounted return = X, average = Y`` and ``Undiscounted return = ...`` per
-  episode and ``Discounted return = M +- SE`` (population variance, DOMAINS.md C7) at the
-  end; we parse the per-episode lines.
+  episode and ``Discounted return = M +- SE`` (population variance,
+  docs/models.md#search-and-statistics) at the end; we parse the per-episode lines.
 
 Patches (small exact text substitutions on the cached copy; a missing anchor is an error):
 
 * ``glue``: ``ASSEMBLY_PARAMS::ASSEMBLY_INCORAP()`` never fills the per-truck
   ``needsGlue`` vector that ``createStartState`` indexes, so Assembly reads past an empty
-  vector; set both trucks' flags to true (the layout the model runs, DOMAINS.md §5).
+  vector; set both trucks' flags to true (the layout the model runs,
+  docs/models.md#assembly-layouts).
 * ``q27``: ``ASSEMBLY_ROBOT::CreateStartState`` appends fresh truck-type records to a
-  pooled state without clearing the old ones (DOMAINS.md Q27); clear them first, so every
-  episode starts from P0 = 0.5 like ours.
+  pooled state without clearing the old ones
+  (docs/models.md#assembly-differences-and-quirks); clear them first, so every episode
+  starts from P0 = 0.5 like ours.
 """
 from __future__ import annotations
 
@@ -77,8 +81,9 @@ PATCHES = (
           "ASSEMBLY_INCORAP() leaves needsGlue empty, createStartState indexes it per truck"),
     Patch("q27", "assembly_robot.cpp", "state->NumTypes = NumTypes;",
           "state->NumTypes = NumTypes;\n    state->po_truck.clear(); // airec_jax peer patch: "
-          "DOMAINS.md Q27",
-          "pooled start states keep the previous episode's truck-type records (Q27)"),
+          "docs/models.md#assembly-differences-and-quirks",
+          "pooled start states keep the previous episode's truck-type records "
+          "(docs/models.md#assembly-differences-and-quirks)"),
 )
 
 
@@ -283,18 +288,12 @@ _RUNS = re.compile(r"^Runs = (\d+)\s*$", re.M)
 _TERMINAL = re.compile(r"^(Terminal state reached\.|Terminated)\s*$", re.M)
 
 
-def mean_se(xs) -> tuple[float, float]:
-    """Mean and standard error with the population variance (DOMAINS.md C7)."""
-    n = len(xs)
-    if n == 0:
-        return float("nan"), float("nan")
-    m = sum(xs) / n
-    var = sum((x - m) ** 2 for x in xs) / n
-    return m, math.sqrt(var / n)
-
-
 def parse_cpp_output(text: str, episodes: int | None = None) -> dict:
-    """Per-episode returns and the summary of one C++ run's stdout; PeerError if unusable."""
+    """Per-episode returns and the summary of one C++ run's stdout; PeerError if unusable.
+    The mean and SE are :func:`airec_jax.stats.mean_se`'s, as for our own cells."""
+    # Imported here, not at the top: scripts/peer_cpp.py loads this file by path before
+    # the repository is on sys.path (airec_jax.stats needs numpy only, no JAX).
+    from airec_jax.stats import mean_se
     disc = [float(x) for x in _EP_DISC.findall(text)]
     undisc = [float(x) for x in _EP_UNDISC.findall(text)]
     runs = _RUNS.findall(text)

@@ -35,6 +35,25 @@ def test_buckets(monkeypatch):
         assert capacity.exec_config(MAINT, big).num_simulations == 140000
 
 
+def test_transforms_rule_by_hand():
+    # K = max(1, P // 16): one transform at least, then one per 16 particles (floor).
+    import jax
+    import jax.numpy as jnp
+    from airec_jax.config import transforms_for
+    P = [1, 2, 15, 16, 17, 31, 32, 33, 100, 1024, 1025, 4096]
+    K = [1, 1, 1, 1, 1, 1, 2, 2, 6, 64, 64, 256]
+    assert [transforms_for(p) for p in P] == K
+    # The static config (belief capacity P + K) and the traced budget of a bucket
+    # executable (capacity.transforms of an int32 knob, under jit) both follow it.
+    for p, k in zip(P, K):
+        cfg = PlannerConfig(num_simulations=4096, num_particles=p)
+        assert (cfg.num_transforms, cfg.belief_capacity) == (k, p + k)
+        assert capacity.transforms(cfg, {}) == k
+    big = PlannerConfig(num_simulations=4096)      # its static P (4096) is not the one read
+    traced = jax.jit(lambda p: capacity.transforms(big, {capacity.PARTICLES: p}))
+    assert [int(traced(jnp.int32(p))) for p in P] == K
+
+
 @pytest.mark.xdist_group(REJECTION_BUCKET_GROUP)
 def test_bucket_executable_equals_exact_and_is_shared(monkeypatch):
     monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")

@@ -214,6 +214,30 @@ def test_lead_time_by_hand():
     assert it.lead_times([[0.95, 0.05], [0.95, 0.05], [0.95, 0.05]], [-1, 0, 1]) == [1, None]
 
 
+def test_lead_time_threshold_is_exactly_0_9():
+    # Posteriors between 0.8 and 0.9 do not recognise a need; exactly 0.9 does (>=).
+    # Every default-threshold entry point is checked, so moving THRESHOLD (or one
+    # function's default) off 0.9 fails here.
+    y = [-1, 0, 0, -1, 1, 1, -1, 0, 0]
+    p = np.full((9, 3), 1 / 3)
+    p[0] = [0.85, 0.15, 0]       # need 0 arises at t=1 (window [0, 2]): 0.85, 0.89, 0.89
+    p[1] = p[2] = [0.89, 0.11, 0]  # -> never >= 0.9: missed (0.8 would say lead +1)
+    p[3] = [0.10, 0.90, 0]       # need 1 arises at t=4 (window [3, 5]): 0.9 at t=3: lead +1
+    p[6] = [0.80, 0.20, 0]       # need 0 arises at t=7 (window [6, 8]): 0.8 at t=6,
+    p[7] = [0.85, 0.15, 0]       # 0.85 at t=7, 0.9 at t=8: lead 7 - 8 = -1
+    p[8] = [0.90, 0.10, 0]       # (0.8 would say lead +1)
+    assert it.lead_times(p, y) == [None, 1, -1]
+    assert it.lead_times(p, y, threshold=0.8) == [1, 1, 1]     # the threshold decides
+    m = it.variable_metrics(p, y, need=True)
+    assert (m["needs"], m["recognised"], m["lead_time"]) == (3, 2, 0.0)
+    block = {"tool": {"labels": ["a", "b", "none"], "need": True, "posterior": p.tolist(),
+                      "truth": y}}
+    assert it.episode_metrics(block)["tool"]["lead_time"] == 0.0
+    cell = it.summarize([{"intentions": block}])["cell"]["tool"]
+    assert (cell["needs"], cell["recognised"], cell["lead_time"]) == (3, 2, 0.0)
+    assert it.THRESHOLD == 0.9                  # what the viewer draws its marks with
+
+
 def test_episode_and_cell_metrics():
     block = {"tool": {"labels": ["a", "b", "none"], "need": True,
                       "posterior": [[0, 0, 1], [0.95, 0, 0.05], [1, 0, 0], [0, 0, 1]],

@@ -166,6 +166,30 @@ def test_never_tried_and_power_scaling():
     assert np.asarray(on).tolist() == [False, True, False, True, True, True]
 
 
+def test_ire_n_power_decides_the_outcome():
+    # Maintenance: one table entry per feature, so a feature's value is its entry's v:
+    # v = (S/n) ** n_power if S/n > 0, S/n if S/n <= 0 (never powered), kappa (-8) if n = 0;
+    # on iff v >= tau. With tau = 0.3 (a traced knob) the power moves entries across tau:
+    #   entry  n  S     S/n    n_power=2 (default)   n_power=1      n_power=3
+    #   e0     1  0.5   0.5    0.25   off            0.5  on        0.125  off
+    #   e1     2  1.2   0.6    0.36   on             0.6  on        0.216  off
+    #   e2     4  8.0   2.0    4.0    on             2.0  on        8.0    on
+    #   e3     1  -0.6  -0.6   -0.6   off (0.36 if powered)  off    -0.6   off
+    #   e4     0  0     -      -8     off            -8   off       -8     off
+    #   e5     1  1.0   1.0    1.0    on             1.0  on        1.0    on
+    # (Ignoring n_power gives the n_power=1 column, so the default's e0 turns on.)
+    n = jnp.asarray([1, 2, 4, 1, 0, 1], jnp.float32)
+    s = jnp.asarray([0.5, 1.2, 8.0, -0.6, 0.0, 1.0], jnp.float32)
+    revise = jax.jit(lambda k: relevance.revise_features(MAINT, k, jax.random.PRNGKey(0),
+                                                         (n, s))[0])
+    expect = {None: [False, True, True, False, False, True],
+              1.0: [True, True, True, False, False, True],
+              3.0: [False, False, True, False, False, True]}
+    for power, on in expect.items():
+        knobs = make_knobs(MAINT, tau=0.3, **({} if power is None else {"n_power": power}))
+        assert np.asarray(revise(knobs)).tolist() == on, f"n_power {power or '2 (default)'}"
+
+
 def test_merge_walk_quirk_q18():
     # Assembly table order 9, 10, 2, 11, ...: inactive {9, 2, 11} removes 9 and 11 only.
     on = np.ones(ASM.num_features, bool)
