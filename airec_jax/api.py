@@ -38,7 +38,7 @@ import numpy as np
 
 from airec_jax import registry, xla_options
 from airec_jax.domain import DomainSpec
-from airec_jax.options import ConfigError
+from airec_jax.options import OPTIONS, ConfigError, int_problem
 from airec_jax.runner import Evaluation, evaluate, evaluate_cells  # noqa: F401 - public
 
 __all__ = ["Belief", "Evaluation", "Plan", "Planner", "evaluate", "evaluate_cells",
@@ -90,8 +90,10 @@ class Plan:
     """One search from a belief. ``action``: the planner's choice (int); per action
     (numpy [A]): ``q_values`` (the mean return of the root's action node, shaped for
     pgs/rage; NaN where untried), ``visits``; ``root_visits`` (= sims), ``nodes`` (belief
-    nodes in the tree). ``records`` keeps the search's depth-1 records and IRE table for
-    :meth:`Planner.update` (``plan=``); ``belief`` is the belief it searched."""
+    nodes in the tree); ``action_name``: the domain's name of the action (its
+    ``action_names``, else ``"action N"``). ``records`` keeps the search's depth-1 records
+    and IRE table for :meth:`Planner.update` (``plan=``); ``belief`` is the belief it
+    searched."""
     action: int
     q_values: np.ndarray
     visits: np.ndarray
@@ -99,14 +101,19 @@ class Plan:
     nodes: int
     belief: Belief = dataclasses.field(repr=False)
     records: Any = dataclasses.field(repr=False)
+    action_name: str = ""
 
 
 def _key(seed, name="seed"):
     """A PRNG key from a non-negative int or a JAX key; TypeError/ValueError naming it."""
     import jax
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        if seed < 0:
-            raise ConfigError(f"{name} must be a non-negative integer, got {seed!r}")
+        # The run's own range (PRNGKey keeps 32 bits: 2^32 would alias seed 0, and
+        # 2^64 stops JAX with an OverflowError).
+        problem = int_problem(name, int(seed), OPTIONS["seed"].minimum,
+                              OPTIONS["seed"].maximum)
+        if problem:
+            raise ConfigError(problem)
         return jax.random.PRNGKey(int(seed))
     shape = getattr(seed, "shape", None)
     if shape == (2,) and np.dtype(getattr(seed, "dtype", None)) == np.uint32:
@@ -222,7 +229,13 @@ class Planner:
             self.params, self.knobs, k_search, k_final, belief.buffer, belief.count_array,
             belief.table, belief.feature_on_array)
         return Plan(action=int(a), q_values=np.asarray(q), visits=np.asarray(visits),
-                    root_visits=int(root), nodes=int(nodes), belief=belief, records=records)
+                    root_visits=int(root), nodes=int(nodes), belief=belief, records=records,
+                    action_name=self.action_name(int(a)))
+
+    def action_name(self, action: int) -> str:
+        """The domain's name of ``action`` (``action_names``), else ``"action N"``."""
+        names = tuple(getattr(self.domain, "action_names", ()) or ())
+        return str(names[action]) if 0 <= action < len(names) else f"action {action}"
 
     def update(self, belief: Belief, action, observation, seed=0,
                plan: Optional[Plan] = None) -> Belief:

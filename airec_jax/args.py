@@ -26,15 +26,15 @@ def fail(msg, code=2):
     raise SystemExit(code)
 
 
-def int_arg(name, minimum, maximum=None):
+def int_arg(name, minimum, maximum=None, why=""):
     """argparse type: an integer in [minimum, maximum], with a one-line message naming
-    ``name``."""
+    ``name`` (``why``: what the maximum is for)."""
     def parse(text):
         try:
             v = int(text)
         except ValueError:
             v = text
-        problem = int_problem(name, v, minimum, maximum)
+        problem = int_problem(name, v, minimum, maximum, why)
         if problem:
             raise argparse.ArgumentTypeError(problem)
         return v
@@ -59,7 +59,7 @@ def add_option_arg(p, name, **overrides):
     opt = OPTIONS[name]
     kw = dict(default=opt.default, help=option_help(opt))
     if opt.kind == "int":
-        kw["type"] = int_arg(opt.flag[2:], opt.minimum, opt.maximum)
+        kw["type"] = int_arg(opt.flag[2:], opt.minimum, opt.maximum, opt.maximum_why)
     elif opt.kind == "float":
         kw["type"] = float
     if opt.kind == "flag":

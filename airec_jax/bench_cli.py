@@ -36,7 +36,7 @@ def cmd_bench(args):
             raise ConfigError("--particles is not supported by bench")
         if args.mode not in MODES:
             raise ConfigError(f"mode must be one of {', '.join(MODES)}; got {args.mode!r}")
-        if args.json:
+        if args.json is not None:           # '' too: refused, not skipped
             from airec_jax.io import check_output_file
             check_output_file(args.json, "--json")
         from airec_jax import runner
@@ -53,7 +53,7 @@ def cmd_bench(args):
     except ConfigError as e:
         fail(str(e))
     print(json.dumps(res, indent=1))
-    if args.json:
+    if args.json is not None:
         from airec_jax.io import OutputError, write_json_atomic
         try:
             write_json_atomic(args.json, res)

@@ -1,4 +1,4 @@
-"""Command line: ``airec run | sweep | plot | bench``.
+"""Command line: ``airec run | sweep | plot | bench | view | fit``.
 
 Bad input gives one line on stderr naming the parameter and the allowed values, exit 2.
 The arguments and helpers shared by the subcommands live in :mod:`airec_jax.args`.
@@ -18,7 +18,7 @@ def cmd_run(args):
     from airec_jax.io import OutputError, check_output_file
     from airec_jax.runner import run_cell
     try:
-        if args.json:
+        if args.json is not None:           # '' too: refused, not skipped
             check_output_file(args.json, "--json")
         runner.check_run(args.domain, args.setting, args.planner, args.sims,
                             args.episodes, args.particles, args.lanes, args.traces,
@@ -38,7 +38,7 @@ def cmd_run(args):
           f"belief emptied in {res['belief_empty_episodes']} episode(s)")
     print(f"  {res['wall_seconds']:.1f} s run ({res['sims_per_second']:.0f} sims/s), "
           f"{res['compile_seconds']:.1f} s compile, {res['device']}")
-    if args.json:
+    if args.json is not None:
         from airec_jax.io import write_json_atomic
         try:
             write_json_atomic(args.json, res)
@@ -53,8 +53,15 @@ def _note(msg):
     sys.stderr.flush()
 
 
+# What `airec --help` says (the module docstring is for developers).
+DESCRIPTION = ("Online active intention recognition with POMCP and RAGE: play seeded "
+               "episodes (run), grids of cells (sweep), their figures and Table 1 (plot), "
+               "timings (bench), one episode drawn (view) and the worker model fitted from "
+               "traces (fit). Bad input: one line naming the parameter, exit status 2.")
+
+
 def make_parser():
-    parser = Parser(prog="airec", description=__doc__)
+    parser = Parser(prog="airec", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"airec-jax {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=Parser)
     sub.required = True
@@ -107,6 +114,37 @@ class _QuietWhenClosed:
         return getattr(self._stream, name)
 
 
+def _exit_interrupted():
+    """Exit 130 without the interpreter's finalisation. After a Ctrl-C that stopped an
+    XLA compile midway, finalising the interpreter crashes (SIGSEGV: exit -11 instead of
+    130, seen with and without this handler), so: the exit handlers (atexit: Ray's
+    shutdown, JAX's own) run, the streams are flushed, then the process ends at once.
+    Only for the process's own command line (``main()`` without ``argv``): a caller
+    that passes ``argv`` in process gets SystemExit(130)."""
+    import atexit
+    import os
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(130)
+
+
+# What is left after Ctrl-C, per command (main's one line).
+INTERRUPTED = {
+    "run": "nothing was written",
+    "bench": "nothing was written",
+    "fit": "nothing was written",
+    "view": "the files listed above are complete; the others were not written",
+    "sweep": "finished cells are kept, rerun the same command to resume",
+    "plot": "the files listed above are complete; the others were not written",
+}
+
+
 def main(argv=None):
     import sys
     if not isinstance(sys.stdout, _QuietWhenClosed) and sys.stdout is not None:
@@ -118,8 +156,20 @@ def main(argv=None):
         fail(str(e))
     parser = make_parser()
     args = parser.parse_args(argv)
-    return args.func(args)
+    try:
+        status = args.func(args)
+    except KeyboardInterrupt:
+        # One line and the shell's status for SIGINT (128 + 2), for every command.
+        # Nothing is half-written: every result file is written atomically
+        # (airec_jax.io), so it is whole or absent.
+        sys.stderr.write(f"airec: interrupted; {INTERRUPTED.get(args.command, '')}\n")
+        if argv is None:
+            _exit_interrupted()
+        raise SystemExit(130)
+    # The console script passes this to sys.exit: a command's own return value (fit
+    # returns its result dict) must not become exit status 1 and a dump on stderr.
+    return status if isinstance(status, int) and not isinstance(status, bool) else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -146,7 +146,8 @@ class Domain:
 
 
 def horizon(discount: float) -> int:
-    """Search depth cap floor(log 0.01 / log gamma) (1000 for gamma = 1), DOMAINS.md A9."""
+    """Search depth cap floor(log 0.01 / log gamma) (1000 for gamma = 1)
+    (docs/models.md#episode-discount-and-horizon)."""
     if discount >= 1.0:
         return 1000
     return int(np.floor(np.log(0.01) / np.log(discount)))
@@ -161,6 +162,57 @@ class DomainCheckError(AssertionError):
 
 def _reject(domain, msg):
     raise DomainCheckError(f"check_domain({domain.name}): {msg}")
+
+
+# What the engine needs of each output of step and local_move: typed arrays. A Python
+# scalar passes every shape and dtype check once it has been through jit, but the engine
+# combines outputs with its own arrays (``~done`` of a Python False is -1, an int), so
+# each raw output is looked at where the domain returns it.
+_TYPED_OUTPUTS = {
+    "step": (("state", "int32", "jnp.asarray(state, jnp.int32)"),
+             ("obs", "int32", "jnp.int32(obs)"),
+             ("reward", "float32", "jnp.float32(reward)"),
+             ("done", "bool", "jnp.bool_(done)")),
+    "local_move": (("state", "int32", "jnp.asarray(state, jnp.int32)"),
+                   ("accepted", "bool", "jnp.bool_(accepted)")),
+}
+
+
+def _check_typed_outputs(domain, params) -> None:
+    """Reject (one line naming the function and the output) a step or local_move output
+    that is a Python scalar, or a weakly typed array (made from a Python scalar)."""
+    S = domain.state_size
+    state = jax.ShapeDtypeStruct((S,), jnp.int32)
+    scalar = jax.ShapeDtypeStruct((), jnp.int32)
+    calls = {"step": (domain.step, (state, scalar)),
+             "local_move": (domain.local_move, (state, scalar, scalar))}
+    for fn_name, (fn, args) in calls.items():
+        problems = []
+
+        def probe(key, *xs, fn=fn, fn_name=fn_name, problems=problems):
+            outs = fn(key, *xs, params)
+            if not isinstance(outs, tuple) or len(outs) != len(_TYPED_OUTPUTS[fn_name]):
+                problems.append(f"{fn_name} must return a tuple of "
+                                f"{len(_TYPED_OUTPUTS[fn_name])} arrays ("
+                                f"{', '.join(n for n, _, _ in _TYPED_OUTPUTS[fn_name])})")
+                return None
+            for o, (name, dtype, fix) in zip(outs, _TYPED_OUTPUTS[fn_name]):
+                if not isinstance(o, jax.Array):
+                    problems.append(f"{fn_name}'s output {name} is a Python "
+                                    f"{type(o).__name__} ({o!r}), not a typed array; "
+                                    f"return {fix}")
+                elif getattr(getattr(o, "aval", None), "weak_type", False):
+                    problems.append(f"{fn_name}'s output {name} is weakly typed "
+                                    f"{o.dtype} (made from a Python scalar); return {fix}")
+                if problems:
+                    break
+            return None
+        try:
+            jax.eval_shape(probe, jax.random.PRNGKey(0), *args)
+        except Exception:  # noqa: BLE001 - the jitted checks below report failures
+            continue
+        if problems:
+            _reject(domain, problems[0])
 
 
 def check_domain(domain: Domain, params: Params | None = None, num_samples: int = 64,
@@ -194,6 +246,10 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     burst = domain.rollout_burst
     if not isinstance(burst, (int, np.integer)) or isinstance(burst, bool) or burst <= 0:
         _reject(domain, f"rollout_burst must be a positive int, got {burst!r}")
+    from airec_jax.options import MAX_ROLLOUT_BURST
+    if burst > MAX_ROLLOUT_BURST:     # each burst step is unrolled into the search loop
+        _reject(domain, f"rollout_burst must be at most {MAX_ROLLOUT_BURST} (each step is "
+                        f"unrolled into the compiled search loop), got {burst!r}")
     defaults = domain.default_params()
     if not isinstance(defaults, dict) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in defaults.values()):
@@ -228,6 +284,7 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     def init(p):
         return jax.vmap(domain.init_state, in_axes=(0, None))(keys(0, num_samples), p)
 
+    _check_typed_outputs(domain, params)
     states = run("init_state", init, params)
     expect("init_state(...)", states[0], (S,), "int")
     again = run("init_state", init, params)
@@ -330,7 +387,7 @@ class DomainSpec:
 
 
 def noisy_fields(u, fields, sizes, accuracy):
-    """Noisy reading of a worker triple from 3 uniforms (DOMAINS.md A4/B4).
+    """Noisy reading of a worker triple from 3 uniforms (docs/models.md#perception-noise).
 
     With probability ``accuracy`` (u[0] < accuracy) the true fields are returned;
     otherwise one field, chosen uniformly (u[1]), is replaced by a uniform value over its

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import sys
 
+from airec_jax.options import ConfigError
+
 
 def _fail(msg):
     sys.stderr.write(f"airec fit: error: {msg}\n")
@@ -30,7 +32,13 @@ def add_fit_parser(subparsers):
 def main_fit(args):
     from airec_jax import fit
     from airec_jax.runner import device_name, enable_compilation_cache, git_commit
+    from airec_jax.io import OutputError, check_output_file
     enable_compilation_cache()
+    try:
+        if args.json is not None:           # before the fit; '' too, not skipped
+            check_output_file(args.json, "--json")
+    except ConfigError as e:
+        _fail(str(e))
     try:
         traces, doc = fit.load_traces(args.traces, args.domain)
         res = fit.fit_traces(traces, use_labels=args.labels)
@@ -48,9 +56,13 @@ def main_fit(args):
         print(f"{k:10s} {out[k]['estimate']:.4f} +- {out[k]['stderr']:.4f}")
     print(f"  {out['episodes']} episodes, {out['steps']} steps, log-likelihood "
           f"{out['loglik']:.2f}{', with activity labels' if args.labels else ''}")
-    if args.json:
+    if args.json is not None:
         from airec_jax.io import write_json_atomic
-        write_json_atomic(args.json, out)
+        try:
+            write_json_atomic(args.json, out)
+        except OutputError as e:            # a full disk: one line, as run and bench
+            sys.stderr.write(f"airec fit: error: {e}\n")
+            raise SystemExit(1)
         print(f"  wrote {args.json}")
     return out
 

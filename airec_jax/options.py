@@ -31,6 +31,18 @@ SHAPING_MODES = ("incremental", "exact")
 # so (sims + 1) * A * O < 2^31 (airec_jax.preflight.max_simulations, checked before work).
 MAX_SIMS = 2 ** 26 - 1
 MAX_SEED = 2 ** 32 - 1         # PRNGKey(seed) keeps 32 bits: k and k + 2^32 would be one seed
+# Episode indices are folded into the key as uint32 too: the last episode of a run,
+# first_episode + episodes - 1, must be below 2^32 (i and i + 2^32 would be one episode).
+MAX_EPISODE_INDEX = 2 ** 32 - 1
+# Every count an int option hands to a jitted computation is an int32 there (a larger
+# Python int stops JAX with an OverflowError); the table's default cap for int options.
+INT32_MAX = 2 ** 31 - 1
+# rollout_burst steps are unrolled (a Python loop) into the compiled lane loop, so
+# compile time and memory grow with it, faster than linearly: RockSample at 8 sims
+# compiles in 14 s at 1, 42 s at 16, 86 s at 32 (1 GB), and at 64 had not finished after
+# 8 CPU minutes (1.8 GB and growing); 2000 hangs. The domains' defaults are 1 to 4, so
+# 32 leaves room to experiment with a compile of about a minute and a half.
+MAX_ROLLOUT_BURST = 32
 FLOAT32_MAX = 3.4028234663852886e38   # traced knobs are float32: larger becomes inf
 ROLES = ("grid", "run", "static", "traced")
 KINDS = ("choice", "int", "float", "flag")
@@ -49,12 +61,20 @@ def int_requirement(minimum: int) -> str:
         minimum, f"an integer >= {minimum}")
 
 
-def int_problem(name: str, value, minimum: int, maximum: Optional[int] = None):
-    """Why ``value`` is not an integer in [minimum, maximum], or None if it is."""
+# How the caps read in a message: why the number is what it is.
+_CAP_NAMES = {INT32_MAX: "2^31 - 1, the engine's int32", MAX_SEED: "2^32 - 1"}
+
+
+def int_problem(name: str, value, minimum: int, maximum: Optional[int] = None,
+                why: str = ""):
+    """Why ``value`` is not an integer in [minimum, maximum], or None if it is. ``why``:
+    what the maximum is for (default: its name for the caps above)."""
     if not _is_int(value) or value < minimum:
         return f"{name} must be {int_requirement(minimum)}, got {value!r}"
     if maximum is not None and value > maximum:
-        return f"{name} must be at most {maximum}, got {value!r}"
+        why = why or _CAP_NAMES.get(maximum, "")
+        why = f" ({why})" if why else ""
+        return f"{name} must be at most {maximum}{why}, got {value!r}"
     return None
 
 
@@ -81,7 +101,8 @@ class Option:
     line, ``name`` in a sweep's ``options`` and in ``run_cell(**options)``); ``field`` is
     its PlannerConfig field where that differs (``sims`` -> ``num_simulations``).
 
-    kind: ``choice`` (one of ``choices``), ``int`` (>= ``minimum``, <= ``maximum``),
+    kind: ``choice`` (one of ``choices``), ``int`` (>= ``minimum``, <= ``maximum``:
+    by default int32's largest, as every int option reaches a jitted computation),
     ``float`` (finite, inside ``interval`` when given) or ``flag`` (true/false; None =
     the planner's default; on the command line ``--no-name`` switches it off).
     default None means ``unset``: the help says what is used instead, and
@@ -95,7 +116,8 @@ class Option:
     field: Optional[str] = None
     choices: tuple = ()
     minimum: int = 1
-    maximum: Optional[int] = None
+    maximum: Optional[int] = INT32_MAX
+    maximum_why: str = ""           # what the maximum is for, in the error message
     interval: Optional[str] = None
     unset: str = ""
     domain_default: Optional[str] = None
@@ -129,7 +151,7 @@ class Option:
             if value not in self.choices:
                 return f"{name} must be one of {', '.join(self.choices)}; got {value!r}"
         elif self.kind == "int":
-            return int_problem(name, value, self.minimum, self.maximum)
+            return int_problem(name, value, self.minimum, self.maximum, self.maximum_why)
         elif self.kind == "flag":
             if not isinstance(value, bool):
                 return f"{name} must be true or false, got {value!r}"
@@ -168,11 +190,11 @@ OPTIONS = _options(
     Option("particles", "int", None, "belief size P; K = max(1, P // 16) transforms per "
            "step", "grid", field="num_particles", unset="= sims"),
     Option("belief_update", "choice", "tree", "tree (the particles stored in "
-           "root->a->z plus local moves, DOMAINS.md C5) or rejection (propagate the old "
+           "root->a->z plus local moves, docs/models.md#belief-update-and-local-moves) or rejection (propagate the old "
            "particles, keep those matching the real observation, plus local moves)",
            "static", choices=BELIEF_UPDATES),
     Option("shaping_mode", "choice", "incremental", "incremental (the model's p_hat, "
-           "DOMAINS.md C6) or exact (the paper's gamma_phi * p(s') - p(s), gamma_phi = "
+           "docs/models.md#pgs-shaping) or exact (the paper's gamma_phi * p(s') - p(s), gamma_phi = "
            "--shaping-discount)", "static", choices=SHAPING_MODES),
     Option("shaping", "flag", None, "PGS reward shaping",
            "static", unset="the planner's: on for pgs and rage"),
@@ -193,8 +215,12 @@ OPTIONS = _options(
            "at most sims); 1 = the sequential algorithm exactly, W > 1 changes the "
            "search", "static"),
     Option("rollout_burst", "int", None, "rollout steps per lane iteration (a schedule: "
-           "with --parallel-sims 1 results do not depend on it)", "static",
-           unset="the domain's", domain_default="rollout_burst"),
+           "with --parallel-sims 1 results do not depend on it); at most 32: each step "
+           "is unrolled into the compiled loop, so compile time grows with it (RockSample: "
+           "14 s at 1, 86 s at 32)", "static",
+           unset="the domain's", domain_default="rollout_burst",
+           maximum=MAX_ROLLOUT_BURST,
+           maximum_why="each step is unrolled into the compiled search loop"),
     Option("alpha", "float", 10.0, "PGS shaping scale", "traced"),
     Option("tau", "float", -6.0, "IRE activation threshold", "traced"),
     Option("gamma_f", "float", 0.5, "IRE feature discount", "traced", interval="(0, 1]"),

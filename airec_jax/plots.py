@@ -4,7 +4,11 @@
       RESULTS_DIR/figures/fig1_maintenance.png  (a) POMCP, (b) RAGE [, (c) PGS]: average
           discounted return vs simulations, one curve per worker expertise
       RESULTS_DIR/figures/fig3_assembly.png     RAGE vs POMCP (vs PGS) on Assembly
-      RESULTS_DIR/table1.md                     Table 1: best return per planner/problem
+      RESULTS_DIR/figures/<domain>_<setting>.png  every other (domain, setting) found:
+          each planner's return vs simulations (a user's own domain, Tiger, RockSample)
+      RESULTS_DIR/table1.md                     Table 1: best return per planner/problem,
+          and RAGE - POMCP in combined standard errors
+    Each figure is drawn only when the results hold cells of its problem.
 
 Our values are solid lines with SE error bars; the paper's (paper_results.json) are dashed,
 faded lines in the same colours with a faint SE band. Missing cells are simply not drawn.
@@ -35,13 +39,8 @@ PACKAGED_PAPER_RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__))
 
 
 def find_paper_results() -> Optional[str]:
-    """../shared/paper/paper_results.json from the repo root, then from the cwd, then the
-    copy shipped with the package (airec_jax/data/paper_results.json)."""
-    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    for base in (repo, os.getcwd()):
-        path = os.path.join(base, "..", "shared", "paper", "paper_results.json")
-        if os.path.isfile(path):
-            return os.path.normpath(path)
+    """The paper's values the package ships (airec_jax/data/paper_results.json: every
+    point of its figures and its Table 1), or None if the file is missing."""
     return PACKAGED_PAPER_RESULTS if os.path.isfile(PACKAGED_PAPER_RESULTS) else None
 
 
@@ -264,6 +263,47 @@ def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") 
     return path
 
 
+def domain_label(domain: str) -> str:
+    """A person's name for a domain: ``Maintenance``; a user's ``pkg.mod:ClassName`` is
+    ``ClassName``."""
+    return domain.rsplit(":", 1)[-1] if ":" in domain else domain.capitalize()
+
+
+def figure_name(domain: str, setting: str) -> str:
+    """File name of the figure of one (domain, setting): letters, digits, '-' and '_'."""
+    import re
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", f"{domain_label(domain)}_{setting}").strip("_")
+    return f"{stem.lower()}.png"
+
+
+def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "") -> str:
+    """Any (domain, setting): each planner's average discounted return vs simulations."""
+    from matplotlib.lines import Line2D
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    planners = [p for p in PLANNER_ORDER if (domain, setting, p) in data] + sorted(
+        p for (d, st, p) in data if (d, st) == (domain, setting) and p not in PLANNER_ORDER)
+    xs, handles = [], []
+    for j, planner in enumerate(planners):
+        pts = data[(domain, setting, planner)]
+        colour = PLANNER_COLOURS.get(planner, f"C{j}")
+        marker = PLANNER_MARKERS.get(planner, "o")
+        _draw_ours(ax, pts, colour, marker, PLANNER_LABELS.get(planner, planner),
+                   DODGE * (j - (len(planners) - 1) / 2))
+        xs += [p[0] for p in pts]
+        handles.append(Line2D([], [], color=colour, marker=marker, linewidth=1.6,
+                              label=PLANNER_LABELS.get(planner, planner)))
+    _setup_axis(ax, xs)
+    ax.set_ylabel("Avg. discounted return")
+    ax.legend(handles=handles + _style_handles(bool(handles), False), frameon=False)
+    ax.set_title(f"{domain_label(domain)}, setting {setting}"
+                 + (f"  ({meta})" if meta else ""), fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
 def _save(fig, path):
     """savefig into memory, then write atomically (no half-written PNG on a kill)."""
     import io
@@ -279,21 +319,30 @@ def _fmt(mean, se, sims=None, paper=False):
     return s + (f" ({sims})" if sims is not None else "")
 
 
-def table1(data: dict, paper: Optional[dict], meta: str = "") -> str:
-    """Markdown Table 1: Problem | Planner | ours (best, largest budget) | paper."""
+def table1(data: dict, paper: Optional[dict], meta: str = "",
+           episodes: Optional[dict] = None) -> str:
+    """Markdown Table 1: Problem | Planner | ours (best, largest budget) | paper, then
+    RAGE - POMCP in combined standard errors per problem. ``episodes``: {(domain,
+    setting, planner, sims): episodes} (shown with the largest budget's value). The
+    paper's problems are listed when the results hold Maintenance or Assembly cells."""
+    episodes = episodes or {}
     paper_rows = {}
     for row in (paper or {}).get("table1_best", []):
         key = (row["problem"], row.get("setting"))
         paper_rows[key] = row
-    problems = [("maintenance", lv, f"Maintenance, {lv.capitalize()}") for lv in LEVELS]
+    # The paper's problems (with its values) whenever the results hold either of its
+    # domains; a folder of other domains lists only what it holds.
+    papers = bool({k[0] for k in data} & {"maintenance", "assembly"})
+    problems = [("maintenance", lv, f"Maintenance, {lv.capitalize()}") for lv in LEVELS
+                if papers]
     asm = sorted({k[1] for k in data if k[0] == "assembly"},
                  key=lambda s: (s != "default", s)) or ["default"]
-    for s in asm:
+    for s in asm if papers else ():
         problems.append(("assembly", s, "Assembly" if asm == ["default"]
                          else f"Assembly ({s})"))
     listed = {(d, s) for d, s, _ in problems}
     for d, s in sorted({(k[0], k[1]) for k in data} - listed):
-        problems.append((d, s, f"{d.capitalize()}, {s}"))
+        problems.append((d, s, f"{domain_label(d)}, {s}"))
     have_pgs = any(k[2] == "pgs" for k in data)
     planners = ["pomcp", "rage"] + (["pgs"] if have_pgs else [])
 
@@ -307,7 +356,7 @@ def table1(data: dict, paper: Optional[dict], meta: str = "") -> str:
         f"{PAPER_TABLE_SIMS}-simulation points of its figures."
         + (f" Ours: {meta}." if meta else ""),
         "",
-        "| Problem | Planner | Ours, best (sims) | Ours, largest (sims) | Paper "
+        "| Problem | Planner | Ours, best (sims) | Ours, largest (sims, episodes) | Paper "
         f"({PAPER_TABLE_SIMS} sims) |",
         "|---|---|---|---|---|",
     ]
@@ -325,16 +374,59 @@ def table1(data: dict, paper: Optional[dict], meta: str = "") -> str:
                 last = pts[-1]
                 ours_best = _fmt(best[1], best[2], best[0])
                 ours_last = _fmt(last[1], last[2], last[0])
+                n = episodes.get((domain, setting, planner, last[0]))
+                if n is not None:
+                    ours_last = ours_last[:-1] + f", {n} ep)"
             else:
                 ours_best = ours_last = "\u2014"
             paper_val = _fmt(ref[0], ref[1], paper=True) if ref else "\u2014"
             rows.append((PLANNER_LABELS[planner], ours_best, ours_last, paper_val))
         for j, (pl, a, b, c) in enumerate(rows):
             lines.append(f"| {label if j == 0 else ''} | {pl} | {a} | {b} | {c} |")
+    lines += _differences(data, problems, paper_rows, episodes)
     if not paper:
         lines += ["", "The paper's values were not available (no paper_results.json)."]
     lines.append("")
     return "\n".join(lines)
+
+
+def combined_se_units(a: tuple, b: tuple) -> float:
+    """(mean_a - mean_b) / sqrt(se_a^2 + se_b^2) for (mean, se) pairs (NaN if both SEs
+    are 0)."""
+    se = math.hypot(a[1], b[1])
+    return (a[0] - b[0]) / se if se > 0 else float("nan")
+
+
+def _differences(data, problems, paper_rows, episodes) -> list:
+    """RAGE - POMCP at the largest budget both ran, in combined standard errors, beside
+    the paper's (its Table 1 values)."""
+    rows = []
+    for domain, setting, label in problems:
+        rage = {p[0]: p for p in data.get((domain, setting, "rage"), [])}
+        pomcp = {p[0]: p for p in data.get((domain, setting, "pomcp"), [])}
+        common = sorted(set(rage) & set(pomcp))
+        if not common:
+            continue
+        n = common[-1]
+        r, p = rage[n][1:], pomcp[n][1:]
+        eps = "/".join(str(episodes[k]) for k in ((domain, setting, "pomcp", n),
+                                                   (domain, setting, "rage", n))
+                       if k in episodes)
+        prow = paper_rows.get((domain, setting)) or (
+            paper_rows.get((domain, None)) if domain == "assembly" else None)
+        ref = "\u2014"
+        if prow and prow.get("rage") and prow.get("pomcp"):
+            pr, pp = prow["rage"], prow["pomcp"]
+            ref = f"{pr[0] - pp[0]:+.2f} ({combined_se_units(pr, pp):+.1f} SE)"
+        rows.append(f"| {label} | {n} | {eps or '?'} | {r[0] - p[0]:+.2f} | "
+                    f"{combined_se_units(r, p):+.1f} | {ref} |")
+    if not rows:
+        return []
+    return ["", "RAGE \u2212 POMCP at the largest budget both planners ran, in combined "
+            "standard errors, (mean_RAGE \u2212 mean_POMCP) / sqrt(SE_RAGE\u00b2 + "
+            "SE_POMCP\u00b2); the paper's from its Table 1.", "",
+            "| Problem | sims | episodes (POMCP/RAGE) | RAGE \u2212 POMCP | in SE | paper |",
+            "|---|---|---|---|---|---|", *rows]
 
 
 def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
@@ -344,11 +436,27 @@ def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
     paper = load_paper(paper_path)
     meta = _meta(records)
     fig_dir = os.path.join(results_dir, "figures")
-    written = [
-        plot_maintenance(data, paper, os.path.join(fig_dir, "fig1_maintenance.png"), meta),
-        plot_assembly(data, paper, os.path.join(fig_dir, "fig3_assembly.png"), meta),
-    ]
+    domains = {k[0] for k in data}
+    written = []
+    if "maintenance" in domains:
+        written.append(plot_maintenance(
+            data, paper, os.path.join(fig_dir, "fig1_maintenance.png"), meta))
+    if "assembly" in domains:
+        written.append(plot_assembly(
+            data, paper, os.path.join(fig_dir, "fig3_assembly.png"), meta))
+    for domain, setting in sorted({(k[0], k[1]) for k in data}):
+        if domain not in ("maintenance", "assembly"):
+            written.append(plot_problem(
+                data, domain, setting,
+                os.path.join(fig_dir, figure_name(domain, setting)), meta))
+    episodes = {}
+    for r in records:
+        try:
+            episodes[(r["domain"], r["setting"], r["planner"], int(r["sims"]))] = \
+                int(r["episodes"])
+        except (KeyError, TypeError, ValueError):
+            continue
     table_path = os.path.join(results_dir, "table1.md")
-    write_text_atomic(table_path, table1(data, paper, meta))
+    write_text_atomic(table_path, table1(data, paper, meta, episodes))
     written.append(table_path)
     return written

@@ -3,7 +3,7 @@
 :func:`evaluate` plays the episodes and returns an :class:`Evaluation` (numpy arrays per
 episode); ``run_cell``, what ``airec run`` and the sweeps call, is ``evaluate(...)
 .summary()``, so the public API (:mod:`airec_jax.api`) and the command line share one
-code path. The summary carries the statistics of DOMAINS.md C7 (standard error with the
+code path. The summary carries the statistics of docs/models.md#search-and-statistics (standard error with the
 population variance) and the provenance (jax version, device, git commit).
 """
 from __future__ import annotations
@@ -23,7 +23,8 @@ import numpy as np
 from airec_jax import preflight, registry, traces, xla_flags
 from airec_jax.batch import batch_keys, compile_batch
 from airec_jax.config import PlannerConfig, make_knobs
-from airec_jax.options import KNOB_NAMES, OPTION_NAMES, OPTIONS, ConfigError, check_int
+from airec_jax.options import (KNOB_NAMES, MAX_EPISODE_INDEX, OPTION_NAMES, OPTIONS,
+                               ConfigError, check_int)
 from airec_jax.stats import mean_se
 
 _CACHE_READY = False
@@ -232,6 +233,7 @@ def evaluate(domain, setting: str | None = None,
     :mod:`airec_jax.options` (``alpha=``, ``belief_update=``, ...). ``lanes``: search
     lanes per device (the results do not depend on it). ``log``: called with one line
     before compiling. ConfigError (a ValueError) naming the argument on bad input."""
+    _check_log(log)
     setting_name = _setting_name(domain, setting)
     spec, cfg, knobs, keys, params = _prepare(domain, setting, planner, sims, episodes, seed,
                                               particles, first_episode, lanes, options)
@@ -302,8 +304,19 @@ def evaluate_cells(requests: list, lanes=None,
     seeds, at one planner and budget. The batch is their episodes side by side, each
     with its own key (``fold_in(PRNGKey(seed), i)``) and its cell's parameters, so it
     compiles once for the total episode count and its lanes stay busy across cells."""
+    # A string or a dict is iterable too: without this check evaluate_cells('tiger')
+    # fails deep inside with a message about dict() that names nothing of ours.
+    if isinstance(requests, (str, bytes, dict)) or not hasattr(requests, "__iter__"):
+        raise TypeError(f"requests must be a list of dicts of evaluate's keyword "
+                        f"arguments, got {type(requests).__name__}")
+    requests = list(requests)
     if not requests:
         raise ConfigError("evaluate_cells needs at least one request")
+    for i, r in enumerate(requests):
+        if not isinstance(r, dict):
+            raise TypeError(f"requests[{i}] must be a dict of evaluate's keyword "
+                            f"arguments, got {type(r).__name__}")
+    _check_log(log)
     parts = []
     for r in requests:
         r = dict(r)
@@ -341,12 +354,29 @@ def evaluate_cells(requests: list, lanes=None,
     return out
 
 
+def _check_log(log):
+    if log is not None and not callable(log):
+        raise TypeError(f"log must be a callable taking one line of text (e.g. print), "
+                        f"got {type(log).__name__}")
+
+
+def check_episode_range(first_episode, episodes) -> None:
+    """ConfigError unless episodes first_episode .. first_episode + episodes - 1 all have
+    their own key: indices are folded into the key as uint32, so i and i + 2^32 would be
+    the same episode (``episodes`` is checked by the option table first)."""
+    check_int("first_episode", first_episode, minimum=0, maximum=MAX_EPISODE_INDEX)
+    if first_episode + episodes - 1 > MAX_EPISODE_INDEX:
+        raise ConfigError(f"first_episode + episodes must be at most 2^32 (episode "
+                          f"indices are uint32: i and i + 2^32 would be one episode), got "
+                          f"{first_episode} + {episodes}")
+
+
 def _prepare(domain, setting, planner, sims, episodes, seed, particles, first_episode,
              lanes, options):
     """Validate and preflight a run; (spec, cfg, knobs, keys, params) of its batch."""
     for name, value in (("episodes", episodes), ("seed", seed), ("lanes", lanes)):
         OPTIONS[name].check(value)
-    check_int("first_episode", first_episode, minimum=0)
+    check_episode_range(first_episode, episodes)
     spec, cfg, knobs = build(domain, setting, planner, sims, particles, **options)
     preflight.check_spec(spec, cfg, episodes, lanes)   # limits and memory, before work
     enable_compilation_cache()

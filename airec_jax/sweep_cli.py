@@ -33,7 +33,9 @@ def add_commands(sub):
                    help="results folder (default: the config's 'out', or results/<name>)")
     p.add_argument("--max-sims", type=positive_int("max-sims"), default=None,
                    help="drop budgets above N (for quick: both problems go up to N)")
-    p.add_argument("--episodes", type=positive_int("episodes"), default=None,
+    p.add_argument("--episodes", default=None,
+                   type=int_arg("episodes", OPTIONS["episodes"].minimum,
+                                OPTIONS["episodes"].maximum),
                    help="episodes per cell (overrides the config)")
     p.add_argument("--seed", type=int_arg("seed", OPTIONS["seed"].minimum, OPTIONS["seed"].maximum), default=None,
                    help="seed shared by all cells (overrides the config; default 0)")
@@ -77,9 +79,8 @@ def add_commands(sub):
                        "fig3_assembly.png and RESULTS_DIR/table1.md.")
     q.add_argument("results", help="a sweep's results folder")
     q.add_argument("--paper", default=None,
-                   help="the paper's paper_results.json (default: ../shared/paper/ "
-                        "from the repo root or the current folder, else the copy the "
-                        "package ships)")
+                   help="a paper_results.json with the paper's values (default: the "
+                        "copy the package ships, airec_jax/data/paper_results.json)")
     q.add_argument("--no-paper", action="store_true", help="do not draw the paper's values")
     q.set_defaults(func=cmd_plot, _parser=q)
 
@@ -108,6 +109,8 @@ def make_executor(args, create=True):
 def resolve(args):
     """(cells, config, out, source) from the parsed arguments; ConfigError on bad input."""
     from airec_jax import presets, sweep
+    if args.out is not None and not args.out:      # not replaced by the default folder
+        raise ConfigError("--out must be a non-empty path (a folder), got ''")
     if (args.config is None) == (args.preset is None):
         raise ConfigError("give either a CONFIG.toml or --preset "
                           f"{'|'.join(presets.PRESETS)}, not both or neither")
@@ -137,6 +140,11 @@ def cmd_sweep(args):
     from airec_jax.runner import enable_compilation_cache
     enable_compilation_cache()          # before anything touches jax
     try:
+        if args.dry_run and args.compile_only:
+            # --compile-only would win silently and compile for minutes: say so instead.
+            raise ConfigError("--dry-run and --compile-only exclude each other: --dry-run "
+                              "lists the cells without compiling, --compile-only compiles "
+                              "without playing; give one")
         cells, config, out, source = resolve(args)      # validated and preflighted
         check_output_dir(out)
         executor = make_executor(args, create=not (args.dry_run or args.compile_only))
@@ -171,10 +179,8 @@ def cmd_sweep(args):
         fail(str(e), code=1)
     except sweep.SweepFailed as e:
         fail(str(e), code=1)
-    except KeyboardInterrupt:
-        sys.stderr.write("airec: interrupted; finished cells are kept, rerun the same "
-                         "command to resume\n")
-        raise SystemExit(130)
+    # Ctrl-C: cli.main's one line ("finished cells are kept, rerun the same command to
+    # resume"), exit 130, for the dry run and --compile-only as well.
     return 0
 
 
@@ -277,10 +283,16 @@ def cmd_plot(args):
     except ConfigError as e:
         fail(str(e))
     if paper is None and not args.no_paper:
-        print("paper_results.json not found (looked in ../shared/paper/ from the repo root "
-              "and the current folder, and in the package); plotting without the paper's "
-              "values")
-    for line in plot_warnings(args.results):
+        print("the package's paper_results.json is missing (a broken install?); "
+              "plotting without the paper's values")
+    warnings = plot_warnings(args.results)
+    if not plots.load_results(args.results):
+        for line in warnings:
+            sys.stderr.write(line + "\n")
+        fail(f"no usable cells in {args.results!r} (no {os.path.join('cells', '*.json')} "
+             f"there, nor summary.csv): nothing to plot; give the folder of a sweep "
+             f"(airec sweep --out)")
+    for line in warnings:
         sys.stderr.write(line + "\n")
     try:
         written = plots.make_all(args.results, paper)

@@ -167,10 +167,12 @@ def cap_config(config: dict, max_sims: Optional[int] = None,
         if problem:
             raise ConfigError(problem)
         cfg["chunk_episodes"] = chunk_episodes
+    # The overrides get the config's own checks (the option table's ranges), so that
+    # prepare(config, episodes=2**40) is refused like `episodes = 2**40` in the file.
     if episodes is not None:
-        cfg["episodes"] = episodes
+        cfg["episodes"] = OPTIONS["episodes"].check(episodes)
     if seed is not None:
-        cfg["seed"] = seed
+        cfg["seed"] = OPTIONS["seed"].check(seed)
     if max_sims is not None:
         kept = []
         for p in cfg["problem"]:

@@ -10,8 +10,11 @@ and per intention variable a heat map of the belief's posterior with the truth m
 a white dot where the belief gives the true value >= 0.9, a red ring where it does not
 (a small grey dot on "none" where nothing is needed).
 Dotted vertical lines mark the steps where a need arises (a "needed next" variable takes
-a value). The HTML page is self-contained: the PNG inline (base64), a metrics table
-(airec_jax/intentions.py) and a per-step table.
+a value); a legend under the figure names every marker, and the observations the robot
+received have their own row. The title gives the episode's discounted return (the run's
+own figure, as every other output reports it) and the undiscounted sum. The HTML page is
+self-contained: the PNG inline (base64), the legend in words, a metrics table
+(airec_jax/intentions.py) and a per-step table (observations included).
 
 Trace episode format (one entry of the run JSON's "traces", no padding): {"steps": n,
 "actions", "action_names", "observations", "rewards", "activity", "activity_names"
@@ -33,7 +36,7 @@ import numpy as np
 
 from airec_jax import intentions as intent_lib
 
-# Activity names where the trace has none (DOMAINS.md A1, B1).
+# Activity names where the trace has none (docs/models.md#maintenance-state, #assembly-state).
 ACTIVITY_NAMES = {
     "maintenance": ("none", "inspect", "screw", "replace", "done"),
     "assembly": ("none", "wait", "assemble", "glue"),
@@ -128,6 +131,7 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
     else:
         aname = {a: f"action {a}" for a in actions}
     activity = _series(ep, "activity", n)
+    observations = _series(ep, "observations", n)
     belief = _series(ep, "belief_size", n)
     reinv = _series(ep, "reinvigorated", n)
     block = ep.get("intentions") or {}
@@ -146,13 +150,16 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
     if activity is not None:
         panels.append(("activity", 0.35 + 0.22 * len(act_names)))
     panels.append(("actions", 0.35 + 0.22 * len(used)))
+    obs_used = sorted({int(z) for z in observations}) if observations else []
+    if obs_used:
+        panels.append(("observations", 0.35 + 0.22 * len(obs_used)))
     panels.append(("rewards", 1.1))
     if belief is not None:
         panels.append(("belief", 0.9))
     for name, e in block.items():
         panels.append((f"var:{name}", 0.4 + 0.24 * len(e["labels"])))
     width = min(max(9.0, 3.2 + 0.11 * n), 24.0)
-    height = sum(h for _, h in panels) + 1.2
+    height = sum(h for _, h in panels) + 1.7        # + the marker legend at the bottom
     fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(width, height),
                              gridspec_kw={"height_ratios": [h for _, h in panels]},
                              squeeze=False)
@@ -177,6 +184,14 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
             ax.set_yticks(range(len(used)), [aname[a] for a in used], fontsize=8)
             ax.set_ylim(-0.6, len(used) - 0.4)
             ax.set_ylabel("robot", fontsize=9)
+        elif kind == "observations":
+            row = {z: i for i, z in enumerate(obs_used)}
+            ax.scatter(steps, [row[int(z)] for z in observations], marker="D", s=14,
+                       color="0.25", zorder=3)
+            ax.set_yticks(range(len(obs_used)), [f"obs {z}" for z in obs_used],
+                          fontsize=8)
+            ax.set_ylim(-0.6, len(obs_used) - 0.4)
+            ax.set_ylabel("observed", fontsize=9)
         elif kind == "rewards":
             r = np.array(rewards)
             ax.bar(steps, r, color=np.where(r >= 0, "tab:green", "tab:red"), width=0.8)
@@ -188,10 +203,7 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
             ax.plot(steps, b, color="tab:purple", lw=1.2)
             if reinv is not None:
                 hit = [t for t in range(min(n, len(reinv))) if reinv[t]]
-                ax.scatter(hit, b[hit], marker="^", s=14, color="tab:orange", zorder=3,
-                           label="reinvigorated")
-                if hit:
-                    ax.legend(fontsize=7, loc="upper right", frameon=False)
+                ax.scatter(hit, b[hit], marker="^", s=14, color="tab:orange", zorder=3)
             if np.all(b > 0) and b.max() / max(b.min(), 1) > 20:
                 ax.set_yscale("log")
             ax.set_ylabel("particles", fontsize=9)
@@ -234,23 +246,51 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
         ax.set_axisbelow(True)
     axes[-1].set_xlim(-0.5, n - 0.5)
     axes[-1].set_xlabel("robot step")
+    fig.legend(handles=_marker_legend(bool(block), bool(onsets), reinv is not None),
+               loc="lower right", ncol=3, fontsize=7, frameon=False,
+               bbox_to_anchor=(1 - 0.25 / width, 0.0))
     fig.suptitle(_title(ep, domain_name, run_info), fontsize=10, x=0.01, ha="left")
     # Margins in inches (tight_layout would draw the figure a second time).
-    fig.subplots_adjust(left=1.75 / width, right=1 - 0.25 / width, bottom=0.55 / height,
-                        top=1 - 0.5 / height, hspace=0.45 * len(panels) / max(height - 1.2, 1))
+    fig.subplots_adjust(left=1.75 / width, right=1 - 0.25 / width, bottom=1.05 / height,
+                        top=1 - 0.5 / height, hspace=0.45 * len(panels) / max(height - 1.7, 1))
     os.makedirs(os.path.dirname(os.path.abspath(out_base)), exist_ok=True)
     png = out_base + ".png"
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     data = buf.getvalue()
-    with open(png, "wb") as fh:
-        fh.write(data)
+    # Atomic writes (airec_jax.io): a Ctrl-C or a full disk leaves no half-written
+    # file, and a device or FIFO at the path is refused, not replaced.
+    from airec_jax.io import write_bytes_atomic, write_text_atomic
+    write_bytes_atomic(png, data)
     page = out_base + ".html"
-    with open(page, "w", encoding="utf-8") as fh:
-        fh.write(_html(ep, domain_name, run_info, data, metrics, aname, actions, rewards,
-                       activity, act_names, belief, reinv, block, n))
+    write_text_atomic(page, _html(ep, domain_name, run_info, data, metrics, aname, actions,
+                                  rewards, activity, act_names, belief, reinv, block, n))
     return [png, page]
+
+
+def _marker_legend(beliefs: bool, needs: bool, belief_panel: bool) -> list:
+    """What each marker of the figure means (the same words as the HTML legend)."""
+    from matplotlib.lines import Line2D
+    hs = [Line2D([], [], marker="s", ls="", color="tab:blue", markersize=5,
+                 label="robot action"),
+          Line2D([], [], marker="D", ls="", color="0.25", markersize=4,
+                 label="observation the robot received")]
+    if belief_panel:
+        hs.append(Line2D([], [], marker="^", ls="", color="tab:orange", markersize=5,
+                         label="belief reinvigorated"))
+    if beliefs:
+        hs += [Line2D([], [], marker="o", ls="", markerfacecolor="white",
+                      markeredgecolor="black", markersize=5,
+                      label=f"truth, belief on it >= {THRESHOLD:g}"),
+               Line2D([], [], marker="o", ls="", markerfacecolor="none",
+                      markeredgecolor="red", markersize=6,
+                      label=f"truth, belief on it < {THRESHOLD:g}"),
+               Line2D([], [], marker="o", ls="", color="0.55", markersize=3,
+                      label="nothing needed (none)")]
+    if needs:
+        hs.append(Line2D([], [], color="0.35", lw=0.8, ls=":", label="a need arises"))
+    return hs
 
 
 def _finite(x):
@@ -268,7 +308,14 @@ def _title(ep, domain_name, run_info):
     if "episode" in info:
         parts.append(f"episode {info['episode']}")
     r = [float(x) for x in ep.get("rewards", [])][:int(ep["steps"])]
-    parts.append(f"{int(ep['steps'])} steps, return {sum(r):.1f}")
+    # The discounted return, as every other output reports it (the run's own figure
+    # for this episode); the plain sum of rewards only when the run does not say.
+    if _finite(info.get("discounted_return")):
+        ret = (f"discounted return {info['discounted_return']:.2f} (undiscounted "
+               f"{sum(r):.1f})")
+    else:
+        ret = f"undiscounted return {sum(r):.1f}"
+    parts.append(f"{int(ep['steps'])} steps, {ret}")
     return " | ".join(parts)
 
 
@@ -289,14 +336,19 @@ def _html(ep, domain_name, run_info, png, metrics, aname, actions, rewards, acti
                     "<th>Brier</th><th>lead time</th><th>needs recognised</th></tr>"
                     + "".join(rows) + "</table>") if rows else "<p>No intention readout.</p>"
     names = list(block)
-    head = ("<tr><th>step</th><th>worker</th><th>robot action</th><th>reward</th>"
+    obs = ep.get("observations")
+    head = ("<tr><th>step</th><th>worker</th><th>robot action</th>"
+            + ("<th>observation</th>" if obs is not None else "") + "<th>reward</th>"
             + ("<th>particles</th>" if belief is not None else "")
             + "".join(f"<th>{esc(v)}: belief (p) / truth</th>" for v in names) + "</tr>")
     body = []
     for t in range(n):
         act = activity[t] if activity is not None and t < len(activity) else None
         wk = (act_names[act] if act is not None and 0 <= act < len(act_names) else "–")
-        cells = [str(t), esc(wk), esc(aname[actions[t]]), f"{rewards[t]:+.1f}"]
+        cells = [str(t), esc(wk), esc(aname[actions[t]])]
+        if obs is not None:
+            cells.append(str(obs[t]) if t < len(obs) else "–")
+        cells.append(f"{rewards[t]:+.1f}")
         if belief is not None:
             star = " ↻" if reinv is not None and t < len(reinv) and reinv[t] else ""
             cells.append(f"{belief[t]}{star}")
@@ -331,7 +383,8 @@ th {{ background: #f2f2f2; }}
 <h2>{title}</h2>
 <img alt="episode figure" src="data:image/png;base64,{img}">
 <div class="legend"><p><b>How to read it.</b> Top: the worker's true activity; the robot's
-actions, named, and their rewards (green gain, red cost); the number of belief particles
+actions, named (squares); the observation it received after each (diamonds: its index in
+the domain's observation space); the rewards (green gain, red cost); the number of belief particles
 (orange triangles: reinvigorated by local moves). Then one heat map per intention variable:
 the share of particles on each value, step by step (dark = certain). The truth is marked:
 a <b>white dot</b> where the belief gives it &ge; {THRESHOLD:g}, a <b>red ring</b> where it
@@ -372,6 +425,10 @@ def _out_base(args, index, several):
 
 
 def main_view(args) -> int:
+    from airec_jax.io import OutputError, check_output_file
+    from airec_jax.options import ConfigError
+    if args.out is not None and not args.out:   # _out_base would fall back to the default
+        _fail("--out must be a non-empty path, got ''")
     try:
         run = load_run(args.run)
     except ViewError as e:
@@ -386,10 +443,23 @@ def main_view(args) -> int:
         chosen = list(range(len(traces)))
     domain = str(run.get("domain", "domain"))
     info = {k: run.get(k) for k in ("setting", "planner", "sims")}
+    returns = run.get("episode_returns")
+    first = run.get("first_episode") or 0
+    try:                            # every output path, before drawing anything
+        for i in chosen:
+            for ext in (".png", ".html"):
+                check_output_file(_out_base(args, i, len(chosen) > 1) + ext,
+                                  "--out" if args.out else "output", make_folder=True)
+    except ConfigError as e:
+        _fail(str(e))
     for i in chosen:
+        ret = returns[i] if isinstance(returns, list) and i < len(returns) else None
         try:
             paths = render(traces[i], domain, _out_base(args, i, len(chosen) > 1),
-                           dict(info, episode=i))
+                           dict(info, episode=first + i, discounted_return=ret))
+        except OutputError as e:            # a full disk: one line, exit 1
+            sys.stderr.write(f"airec: error: {e}\n")
+            raise SystemExit(1)
         except (ViewError, KeyError, TypeError, ValueError, IndexError) as e:
             _fail(f"{args.run}: episode {i} cannot be drawn: {type(e).__name__}: {e}")
         for p in paths:

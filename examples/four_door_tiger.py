@@ -98,3 +98,14 @@ class FourDoorTiger(Domain):
     # pgs_lookahead (the PGS rollout's scores, one stepped copy per action), and
     # apply_features (write IRE's feature flags into a particle; this state has none)
     # keep the defaults of airec_jax.domain.Domain.
+
+    # ---- optional: intention hooks (what the robot believed, airec view) -----------
+    # The hidden variable the robot must infer: the tiger's door. Every run then reads
+    # its posterior from the particle belief after each real step (accuracy, log-loss,
+    # Brier in the run JSON's "intentions"; a heat map per variable in `airec view`).
+    intention_variables = (("tiger", tuple(f"door {d}" for d in range(DOORS))),)
+    intention_needs = ()                    # no "needed next" variable: no lead times
+
+    def intentions(self, state):
+        """The value index of each intention variable in ``state`` (-1: none now)."""
+        return jnp.array([state[TIGER]], jnp.int32)

@@ -50,7 +50,50 @@ class FailingLocalMove(Tiger):
         return prev_state[:, None], jnp.bool_(True)       # a state of the wrong rank
 
 
-CASES = [
+def _with_step_output(position, value, name):
+    """A Tiger whose step returns ``value`` (a Python scalar or a weakly typed array) in
+    output ``position`` (state, obs, reward, done)."""
+    def step(self, key, state, action, params):
+        out = list(Tiger.step(self, key, state, action, params))
+        out[position] = value() if callable(value) else value
+        return tuple(out)
+    return dataclasses.dataclass(frozen=True, repr=False)(
+        type(f"PyStep{position}", (Tiger,), {"name": name, "step": step}))()
+
+
+def _with_move_output(position, value, name):
+    def local_move(self, key, prev_state, action, obs, params):
+        out = list(Tiger.local_move(self, key, prev_state, action, obs, params))
+        out[position] = value
+        return tuple(out)
+    return dataclasses.dataclass(frozen=True, repr=False)(
+        type(f"PyMove{position}", (Tiger,), {"name": name, "local_move": local_move}))()
+
+
+# Each output the engine combines with its own arrays, as a Python scalar: every one of
+# them passes the shape and dtype checks once jitted (Python False for done made
+# `airec run` crash inside a while loop: the engine's ~done of False is -1).
+TYPED_CASES = [
+    (_with_step_output(0, [0], "py-state"), "step's output state is a Python list"),
+    (_with_step_output(1, 0, "py-obs"), "step's output obs is a Python int (0)"),
+    (_with_step_output(2, -1.0, "py-reward"), "step's output reward is a Python float"),
+    (_with_step_output(2, lambda: jnp.asarray(-1.0), "weak-reward"),
+     "step's output reward is weakly typed float32"),
+    (_with_step_output(3, False, "py-done"),
+     "step's output done is a Python bool (False), not a typed array; return "
+     "jnp.bool_(done)"),
+    (_with_move_output(1, True, "py-accepted"),
+     "local_move's output accepted is a Python bool (True)"),
+]
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class HugeBurst(Tiger):
+    name = "huge-burst"
+    rollout_burst = 2000
+
+
+CASES = TYPED_CASES + [
+    (HugeBurst(), "rollout_burst must be at most 32"),
     (FloatState(), "init_state(...) has dtype float32, expected int32"),
     (ShortLegalMask(), "legal_actions(...) has shape (2,), expected (3,)"),
     (IntReward(), "step(...) reward has dtype int32, expected a float"),
