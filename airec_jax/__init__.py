@@ -1,7 +1,7 @@
 """airec-jax: a JAX-vectorised batch POMCP / RAGE planner for active intention recognition.
 
 The public API (imported lazily, so ``import airec_jax`` stays cheap and imports no JAX;
-it only adds one XLA CPU flag to ``XLA_FLAGS``, :mod:`airec_jax.xla_flags`):
+it only adds one XLA CPU flag to ``XLA_FLAGS``, :mod:`airec_jax.xla.xla_flags`):
 
 * :func:`get_domain` (a registered domain and setting, a :class:`DomainSpec`),
 * :class:`Planner` (``initial_belief`` / ``plan`` / ``update``, one real step at a time),
@@ -13,8 +13,8 @@ it only adds one XLA CPU flag to ``XLA_FLAGS``, :mod:`airec_jax.xla_flags`):
 __version__ = "0.1.0"
 
 # Before JAX starts a backend: run every while loop of our programs as one kernel
-# (airec_jax/xla_flags.py says why; AIREC_XLA_SMALL_LOOPS=0 keeps XLA's default).
-from airec_jax import xla_flags as _xla_flags  # noqa: E402
+# (airec_jax/xla/xla_flags.py says why; AIREC_XLA_SMALL_LOOPS=0 keeps XLA's default).
+from airec_jax.xla import xla_flags as _xla_flags  # noqa: E402
 
 _xla_flags.apply()
 
@@ -22,8 +22,8 @@ _API = {
     "get_domain": "airec_jax.api", "Planner": "airec_jax.api", "Belief": "airec_jax.api",
     "Plan": "airec_jax.api", "evaluate": "airec_jax.api", "Evaluation": "airec_jax.api",
     "evaluate_cells": "airec_jax.api",
-    "Domain": "airec_jax.domain", "DomainSpec": "airec_jax.domain",
-    "check_domain": "airec_jax.domain", "DomainCheckError": "airec_jax.domain",
+    "Domain": "airec_jax.model.domain", "DomainSpec": "airec_jax.model.domain",
+    "check_domain": "airec_jax.model.domain", "DomainCheckError": "airec_jax.model.domain",
     "ConfigError": "airec_jax.options",
 }
 

@@ -9,12 +9,12 @@
 
 * :func:`get_domain` returns a registered (domain, setting) as a :class:`DomainSpec`.
 * :class:`Planner` takes a registered name, ``"package.module:ClassName"`` or a
-  :class:`~airec_jax.domain.Domain` instance, and the options of ``airec run`` (the table
+  :class:`~airec_jax.model.domain.Domain` instance, and the options of ``airec run`` (the table
   of :mod:`airec_jax.options`, same names and defaults). Its search is the fast lane
-  search (:func:`airec_jax.lane_search.search_lanes`, one tree), its belief update and
-  IRE feature revision the episode runner's own (:func:`airec_jax.episode.choose_action`
-  and :func:`airec_jax.episode.observe`); both are jitted once per Planner.
-* :func:`evaluate` is :func:`airec_jax.runner.evaluate`: seeded episodes batched, exactly
+  search (:func:`airec_jax.search.lane_search.search_lanes`, one tree), its belief update and
+  IRE feature revision the episode runner's own (:func:`airec_jax.play.episode.choose_action`
+  and :func:`airec_jax.play.episode.observe`); both are jitted once per Planner.
+* :func:`evaluate` is :func:`airec_jax.play.runner.evaluate`: seeded episodes batched, exactly
   what ``airec run`` and the sweeps play (``airec run --json`` writes its ``summary()``);
   :func:`evaluate_cells` plays several cells that differ only in setting, seed or
   episodes as one batch, each equal to its own ``evaluate``.
@@ -36,10 +36,11 @@ from typing import Any, Optional
 
 import numpy as np
 
-from airec_jax import registry, xla_options
-from airec_jax.domain import DomainSpec
+from airec_jax.model import registry
+from airec_jax.xla import xla_options
+from airec_jax.model.domain import DomainSpec
 from airec_jax.options import OPTIONS, ConfigError, int_problem
-from airec_jax.runner import Evaluation, evaluate, evaluate_cells  # noqa: F401 - public
+from airec_jax.play.runner import Evaluation, evaluate, evaluate_cells  # noqa: F401 - public
 
 __all__ = ["Belief", "Evaluation", "Plan", "Planner", "evaluate", "evaluate_cells",
            "get_domain"]
@@ -135,9 +136,9 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
              feature_on):
     import jax
     import jax.numpy as jnp
-    from airec_jax.episode import choose_action
-    from airec_jax.lane_search import search_lanes
-    from airec_jax.tree import ROOT, q_values
+    from airec_jax.play.episode import choose_action
+    from airec_jax.search.lane_search import search_lanes
+    from airec_jax.search.tree import ROOT, q_values
 
     one = lambda x: jnp.asarray(x)[None]
     out = search_lanes(domain, cfg, knobs, jax.tree.map(one, params), one(k_search),
@@ -155,7 +156,7 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
 def _update_fn(domain, cfg, params, knobs, k_bel, k_ire, belief, count, feature_on,
                records, action, obs):
     import jax.numpy as jnp
-    from airec_jax.episode import observe
+    from airec_jax.play.episode import observe
     return observe(domain, cfg, knobs, params, belief, jnp.maximum(count, 1), feature_on,
                    records, action, obs, k_bel, k_ire)
 
@@ -173,7 +174,8 @@ class Planner:
 
     def __init__(self, domain, setting: Optional[str] = None, planner: str = "pomcp",
                  sims: int = 1024, **options):
-        from airec_jax import cpu_rng, runner
+        from airec_jax.play import runner
+        from airec_jax.xla import cpu_rng
         particles = options.pop("particles", None)
         for k in ("episodes", "seed", "lanes"):
             if k in options:
@@ -258,7 +260,7 @@ class Planner:
                        else "IRE")
                 raise ConfigError(f"plan is required: {why} uses the last search; pass "
                                   "plan=planner.plan(belief, ...)")
-            from airec_jax.search_core import D1Record
+            from airec_jax.search.search_core import D1Record
             return D1Record.zeros((self.config.num_simulations,),
                                   self.domain.state_size).output(None, belief.table)
         if not isinstance(plan, Plan):
@@ -280,7 +282,8 @@ class Planner:
 
 def _init_fn(domain, cfg, params, key):
     import jax.numpy as jnp
-    from airec_jax import belief as belief_lib, relevance
+    from airec_jax.play import belief as belief_lib
+    from airec_jax.search import relevance
     buf, count = belief_lib.initial_belief(domain, cfg, key, params)
     F = max(domain.num_features, 1)
     return buf, count, relevance.empty_table(domain), jnp.ones((F,), bool)

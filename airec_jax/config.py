@@ -20,7 +20,7 @@ def transforms_for(particles):
     """K = max(1, P // 16): the local-move transforms that top up a belief of P particles
     each real step (P / 16 in the C++ planner: ``TransformDoubles = -4``). The one place
     the rule is written: :attr:`PlannerConfig.num_transforms` (static, a Python int) and
-    :func:`airec_jax.capacity.transforms` (P traced, an int32 of a bucket executable)
+    :func:`airec_jax.search.capacity.transforms` (P traced, an int32 of a bucket executable)
     both call it."""
     k = particles // 16
     if isinstance(k, numbers.Integral):
@@ -37,7 +37,7 @@ class _PlannerConfigMethods:
     planner, num_simulations (N), num_particles (P), belief_update, shaping_mode,
     shaping / pgs_rollout / ire (None = the planner's default, for ablations),
     transform_attempts, rejection_rounds, max_depth (None = the discount's horizon),
-    expand_after, parallel_sims (W, :mod:`airec_jax.lane_search`), rollout_burst (None =
+    expand_after, parallel_sims (W, :mod:`airec_jax.search.lane_search`), rollout_burst (None =
     the domain's; a schedule only: with W = 1 the results are identical for every value,
     with W > 1 it changes which simulations overlap, so it is part of the configuration).
     """
@@ -80,7 +80,6 @@ class _PlannerConfigMethods:
         return int(getattr(domain, OPTIONS["rollout_burst"].domain_default))
 
     def depth(self, discount: float) -> int:
-        from airec_jax.domain import horizon
         return horizon(discount) if self.max_depth is None else self.max_depth
 
     @property
@@ -95,6 +94,15 @@ PlannerConfig = dataclasses.make_dataclass(
       dataclasses.field(default=o.default)) for o in CONFIG_OPTIONS],
     bases=(_PlannerConfigMethods,), frozen=True,
     namespace={"__module__": __name__, "__doc__": _PlannerConfigMethods.__doc__})
+
+
+def horizon(discount: float) -> int:
+    """Search depth cap floor(log 0.01 / log gamma) (1000 for gamma = 1)
+    (docs/models.md#episode-discount-and-horizon)."""
+    import numpy as np
+    if discount >= 1.0:
+        return 1000
+    return int(np.floor(np.log(0.01) / np.log(discount)))
 
 
 def make_knobs(domain, **overrides) -> dict:

@@ -7,9 +7,9 @@ its valid values. Everything else is generated from the table:
   options, in table order) and :func:`airec_jax.config.make_knobs` (the ``traced`` ones),
   so the JSON record's ``config`` and ``knobs`` follow the table;
 * the command line's arguments and their help, every default shown
-  (:mod:`airec_jax.args`);
+  (:mod:`airec_jax.cli.args`);
 * the sweep's validation of its ``seed``, ``episodes``, ``sims``, ``particles`` and
-  ``options`` (:mod:`airec_jax.sweep_config`), and ``run_cell``'s checks.
+  ``options`` (:mod:`airec_jax.experiments.sweep_config`), and ``run_cell``'s checks.
 
 Roles: ``grid`` (planner, budget, belief size: set per cell by a sweep's grid or by the
 command's own argument, never through a sweep's ``options``), ``run`` (episodes, seed,
@@ -28,7 +28,7 @@ BELIEF_UPDATES = ("tree", "rejection")
 SHAPING_MODES = ("incremental", "exact")
 # The table's cap on sims, for every domain: num_simulations + 1 tree nodes stay below
 # 2^26. A domain's own cap can be lower: its child keys (node * A + a) * O + z are int32,
-# so (sims + 1) * A * O < 2^31 (airec_jax.preflight.max_simulations, checked before work).
+# so (sims + 1) * A * O < 2^31 (airec_jax.play.preflight.max_simulations, checked before work).
 MAX_SIMS = 2 ** 26 - 1
 MAX_SEED = 2 ** 32 - 1         # PRNGKey(seed) keeps 32 bits: k and k + 2^32 would be one seed
 # Episode indices are folded into the key as uint32 too: the last episode of a run,

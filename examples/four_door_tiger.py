@@ -17,7 +17,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain, coin, randint_from
+from airec_jax.model.domain import Domain, coin, randint_from
 
 DOORS = 4
 LISTEN = 0                      # actions: 0 listen, 1 + d open door d
@@ -97,7 +97,7 @@ class FourDoorTiger(Domain):
 
     # pgs_lookahead (the PGS rollout's scores, one stepped copy per action), and
     # apply_features (write IRE's feature flags into a particle; this state has none)
-    # keep the defaults of airec_jax.domain.Domain.
+    # keep the defaults of airec_jax.model.domain.Domain.
 
     # ---- optional: intention hooks (what the robot believed, airec view) -----------
     # The hidden variable the robot must infer: the tiger's door. Every run then reads

@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, fail, positive_int
+    from airec_jax.cli.args import Parser, add_cell_args, fail, positive_int
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap, sims=256, episodes=100)
     ap.add_argument("--repeats", type=positive_int("repeats"), default=2)
@@ -28,9 +28,9 @@ def main(argv=None):
 
     import numpy as np
 
-    from airec_jax import registry
+    from airec_jax.model import registry
     from airec_jax.options import ConfigError
-    from airec_jax.runner import device_name, evaluate, evaluate_cells
+    from airec_jax.play.runner import device_name, evaluate, evaluate_cells
     try:
         settings = registry.setting_names(args.domain)
         reqs = [dict(domain=args.domain, setting=s, planner=args.planner, sims=args.sims,

@@ -23,12 +23,12 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+from airec_jax.play.runner import use_all_cpu_cores  # noqa: E402
 
 use_all_cpu_cores()       # before JAX starts its backends
 
-from airec_jax.bench import bench_episodes, bench_search  # noqa: E402
-from airec_jax.args import positive_int  # noqa: E402
+from airec_jax.bench.bench import bench_episodes, bench_search  # noqa: E402
+from airec_jax.cli.args import positive_int  # noqa: E402
 from airec_jax.io import write_json_atomic  # noqa: E402
 
 
@@ -94,7 +94,7 @@ def main():
             print(f"{planner:6s} {r['sims_per_second']:10.0f} sims/s "
                   f"(x{r['sims_per_second'] / base:.2f} of POMCP)", flush=True)
     if "4" not in skip:
-        from airec_jax import registry
+        from airec_jax.model import registry
         print(f"== Part 4: rollout bursts, POMCP, {sims} sims, 100 episodes ==")
         for domain in domains:
             default = registry.get(domain).domain.rollout_burst

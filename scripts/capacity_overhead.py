@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """What a capacity bucket costs: the same cell on an executable of its exact budget and on
-its bucket's executable (airec_jax/capacity.py), alternating runs, one device.
+its bucket's executable (airec_jax/search/capacity.py), alternating runs, one device.
 
   python3 scripts/capacity_overhead.py --domain maintenance --planner pomcp --sims 1024
   python3 scripts/capacity_overhead.py --domain maintenance --sims 2049   # worst case: 8x
@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, add_option_arg, build_cell, positive_int
+    from airec_jax.cli.args import Parser, add_cell_args, add_option_arg, build_cell, positive_int
     p = Parser(description=__doc__.splitlines()[0])
     add_cell_args(p)
     p.add_argument("--repeats", type=positive_int("repeats"), default=3)
@@ -28,9 +28,10 @@ def main(argv=None):
     import jax
     import numpy as np
 
-    from airec_jax import capacity, stream
-    from airec_jax.batch import batch_keys
-    from airec_jax.runner import batched_params, enable_compilation_cache
+    from airec_jax.play import stream
+    from airec_jax.search import capacity
+    from airec_jax.play.batch import batch_keys
+    from airec_jax.play.runner import batched_params, enable_compilation_cache
 
     enable_compilation_cache()
     spec, cfg, knobs = build_cell(args)

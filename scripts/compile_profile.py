@@ -10,7 +10,7 @@ number of fusions and computations, and the most frequent StableHLO ops.
 ``--compare KEY=VALUE`` (repeatable) also compiles the program with those compiler options
 in place of ours, runs both executables ``--repeats`` times and prints their compile
 seconds, fastest runs and whether every output is bit-identical
-(:mod:`airec_jax.xla_options` explains our choice). Ours compiles first and pays the
+(:mod:`airec_jax.xla.xla_options` explains our choice). Ours compiles first and pays the
 process's one-time compiler set-up, and compile seconds on a shared machine vary by 20-30 %
 between runs: trust the bit-identity and the run ratio, and compare compile seconds
 across several processes.
@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main(argv=None):
-    from airec_jax.args import (Parser, add_cell_args, add_option_arg, bucket_batch,
+    from airec_jax.cli.args import (Parser, add_cell_args, add_option_arg, bucket_batch,
                                 positive_int)
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
@@ -47,7 +47,7 @@ def main(argv=None):
     if args.compare_emitters:
         args.compare.append(("xla_cpu_use_fusion_emitters", True))
 
-    from airec_jax import stream
+    from airec_jax.play import stream
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
     t0 = time.perf_counter()
     low = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group)
@@ -90,7 +90,7 @@ def _compare(low, ours, args, ours_s, overrides, repeats):
     import jax
     import numpy as np
 
-    from airec_jax import xla_options
+    from airec_jax.xla import xla_options
     t0 = time.perf_counter()
     other = low.compile(compiler_options=overrides)
     other_s = time.perf_counter() - t0

@@ -1,7 +1,7 @@
 """Recovery study for ``airec fit`` and the closed loop (issue #15 item 4).
 
 1. Recovery: Maintenance traces simulated with known parameters by the planning-free
-   policy of :func:`airec_jax.fit.simulate` (expertise 0.5 / 0.75 / 0.9, accuracy 0.85,
+   policy of :func:`airec_jax.analysis.fit.simulate` (expertise 0.5 / 0.75 / 0.9, accuracy 0.85,
    25 / 100 / 400 episodes), fitted by maximum likelihood; prints true value, estimate,
    stderr, |z| and writes results/fit/recovery.json with provenance.
 2. Closed loop (``--closed-loop``): fit on simulated traces at the true setting, then
@@ -25,8 +25,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from airec_jax import fit  # noqa: E402
-from airec_jax.runner import (device_name, enable_compilation_cache, git_commit,  # noqa: E402
+from airec_jax.analysis import fit  # noqa: E402
+from airec_jax.play.runner import (device_name, enable_compilation_cache, git_commit,  # noqa: E402
                               mean_se)
 
 
@@ -34,13 +34,13 @@ from airec_jax.runner import (device_name, enable_compilation_cache, git_commit,
 def run_mismatched(domain, cfg, keys, params, env_params, knobs):
     """Episodes with the planner's model on ``params`` and the world on ``env_params``
     (both with a leading [B] axis): the lock-step runner, which takes both."""
-    from airec_jax.lockstep import run_batch_lockstep
+    from airec_jax.play.lockstep import run_batch_lockstep
     return run_batch_lockstep(domain, cfg, keys, params, knobs, env_params)
 
 
 def closed_loop(args, log):
-    from airec_jax import runner
-    from airec_jax.batch import batch_keys
+    from airec_jax.play import runner
+    from airec_jax.play.batch import batch_keys
     spec, cfg, knobs = runner.build("maintenance", args.setting, args.planner, args.sims)
     dom = spec.domain
     true = {k: float(v) for k, v in dom.make_params(**spec.params).items()}

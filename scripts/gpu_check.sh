@@ -10,8 +10,8 @@ OUT="${1:-${OUT:-/tmp/gpu_check}}"
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())" | tee "$OUT/devices.txt"
-python3 -m pytest -q -x -p no:cacheprovider tests/test_search.py tests/test_relevance.py \
-  tests/test_parallel_sims.py \
+python3 -m pytest -q -x -p no:cacheprovider tests/search/test_search.py tests/search/test_relevance.py \
+  tests/search/test_parallel_sims.py \
   2>&1 | tee "$OUT/tests.txt" | tail -n 5
 for B in 100 1000 10000; do
   for W in 1 64; do

@@ -1,6 +1,13 @@
-"""Print the package's modules (lines each) and their import graph; exit 1 on a cycle.
+"""Print the package's modules (lines each) and their import graph; exit 1 on a cycle
+or on an import that goes up the layers.
 
     python3 scripts/import_graph.py [--lazy-ok]
+
+Layers, lowest first (``LAYERS``): the base modules at the top of the package (options,
+config, io, stats), ``xla``, ``model`` (with the ``domains`` package), ``search``,
+``play``, then ``analysis``, ``bench`` and ``experiments`` side by side (none imports
+another), ``cli``, and the public API (``api``, the package ``__init__``). A module may
+import from its own folder and from layers below it, never from a layer above.
 
 Every ``import`` / ``from ... import`` of a package module counts, also those inside
 functions (a lazy import still couples the two modules: a circle drawn with one is a
@@ -50,6 +57,53 @@ def _targets(node, mods, here):
         if n and n != here and n not in PACKAGES:
             out.add(n)
     return out
+
+
+# Lowest first; folders of one tuple are peers (neither may import the other).
+LAYERS = (
+    ("airec_jax.options", "airec_jax.config", "airec_jax.io", "airec_jax.stats"),
+    ("airec_jax.xla",),
+    ("airec_jax.model", "domains"),
+    ("airec_jax.search",),
+    ("airec_jax.play",),
+    ("airec_jax.analysis", "airec_jax.bench", "airec_jax.experiments"),
+    ("airec_jax.cli",),
+    ("airec_jax.api", "airec_jax"),
+)
+# The model folder and the domains package form one layer: the registry names the
+# built-in domains, which implement the protocol of model.domain.
+SAME_UNIT = {"airec_jax.model": "model", "domains": "model"}
+
+
+def unit_of(module: str) -> tuple:
+    """(layer index, unit) of a module: its folder (or base module) and where it sits."""
+    best = None
+    for i, units in enumerate(LAYERS):
+        for u in units:
+            if module == u or module.startswith(u + "."):
+                if best is None or len(u) > len(best[1]):
+                    best = (i, u)
+    if best is None:
+        raise ValueError(f"{module} is in no layer of LAYERS")
+    return best
+
+
+def layer_violations(graph) -> list:
+    """Imports from a lower layer to a higher one, or between peer folders:
+    [(importer, imported, why)]."""
+    bad = []
+    for mod, deps in sorted(graph.items()):
+        i, u = unit_of(mod)
+        for dep in sorted(deps):
+            j, v = unit_of(dep)
+            same = u == v or SAME_UNIT.get(u, u) == SAME_UNIT.get(v, v)
+            if same or (i == 0 and j == 0):
+                continue
+            if j > i:
+                bad.append((mod, dep, f"{u} (layer {i}) imports {v} (layer {j}) above it"))
+            elif j == i:
+                bad.append((mod, dep, f"{u} imports {v}, a peer folder of its layer"))
+    return bad
 
 
 def _type_checking(node):
@@ -120,7 +174,11 @@ def main(argv=None):
     for c in found:
         print("cycle: " + " -> ".join(c))
     print(f"{len(found)} import cycle(s)")
-    return 1 if found else 0
+    bad = layer_violations(graph)
+    for mod, dep, why in bad:
+        print(f"layer: {mod} -> {dep}: {why}")
+    print(f"{len(bad)} import(s) against the layers")
+    return 1 if found or bad else 0
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 Plays each cell (Maintenance low/medium/high and Assembly, POMCP and RAGE by default)
 with traces and writes OUT/<domain>-<setting>-<planner>-<sims>.json: the ``airec run
 --json`` record (its "intentions" block: accuracy, log-loss, Brier score and lead time
-per intention variable, :mod:`airec_jax.intentions`) plus the command that made it.
+per intention variable, :mod:`airec_jax.model.intentions`) plus the command that made it.
 A cell whose file exists is not played again (delete it to redo it), so a killed study
 resumes. Then prints one table row per (cell, variable). ``--views`` also draws episode
 0 of each cell with ``airec view`` (PNG and HTML beside the JSON).
@@ -21,12 +21,13 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+from airec_jax.play.runner import use_all_cpu_cores  # noqa: E402
 
 use_all_cpu_cores()
 
-from airec_jax import io, view  # noqa: E402
-from airec_jax.runner import run_cell  # noqa: E402
+from airec_jax import io
+from airec_jax.analysis import view  # noqa: E402
+from airec_jax.play.runner import run_cell  # noqa: E402
 
 DEFAULT_CELLS = tuple(f"maintenance-{s}-{p}" for s in ("low", "medium", "high")
                       for p in ("pomcp", "rage")) + ("assembly-default-pomcp",

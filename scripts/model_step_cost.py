@@ -21,8 +21,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from airec_jax import registry, xla_options  # noqa: E402
-from airec_jax.args import Parser, fail, positive_int  # noqa: E402
+from airec_jax.model import registry
+from airec_jax.xla import xla_options  # noqa: E402
+from airec_jax.cli.args import Parser, fail, positive_int  # noqa: E402
 
 
 def per_iteration(body, state, iters):

@@ -15,11 +15,11 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+from airec_jax.play.runner import use_all_cpu_cores  # noqa: E402
 
 use_all_cpu_cores()
 
-from airec_jax import sweep  # noqa: E402
+from airec_jax.experiments import sweep  # noqa: E402
 
 
 def main():

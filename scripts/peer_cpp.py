@@ -31,12 +31,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _load_helpers():
-    """airec_jax/peer_cpp.py by path: the package's __init__ imports JAX, which this
+    """airec_jax/bench/peer_cpp.py by path: the package's __init__ imports JAX, which this
     process never needs (ours runs in its own pinned process), and which would make a bad
     argument take seconds to report."""
     import importlib.util
     spec = importlib.util.spec_from_file_location(
-        "airec_jax_peer_cpp", os.path.join(ROOT, "airec_jax", "peer_cpp.py"))
+        "airec_jax_peer_cpp", os.path.join(ROOT, "airec_jax", "bench", "peer_cpp.py"))
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod      # dataclasses look their module up here
     spec.loader.exec_module(mod)
@@ -45,7 +45,7 @@ def _load_helpers():
 
 pc = _load_helpers()
 sys.path.insert(0, ROOT)
-from airec_jax.args import int_arg  # noqa: E402  (no JAX: argument parsing only)
+from airec_jax.cli.args import int_arg  # noqa: E402  (no JAX: argument parsing only)
 
 
 class _OneLineParser(argparse.ArgumentParser):

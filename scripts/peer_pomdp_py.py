@@ -24,8 +24,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from airec_jax.args import int_arg  # noqa: E402
-from airec_jax import peer  # noqa: E402  (numpy only; pomdp_py is imported lazily)
+from airec_jax.cli.args import int_arg  # noqa: E402
+from airec_jax.bench import peer  # noqa: E402  (numpy only; pomdp_py is imported lazily)
 
 DOMAINS = {"tiger": ("Tiger", None), "rocksample": ("RockSample(7,8)", "7x8")}
 
@@ -78,7 +78,7 @@ def main(argv=None):
         print("pomdp_py is not installed: pip install -e '.[bench]'  (or pip install pomdp-py)")
         return 2
 
-    from airec_jax.runner import device_name, git_commit, run_cell
+    from airec_jax.play.runner import device_name, git_commit, run_cell
     import jax
 
     load0 = os.getloadavg()

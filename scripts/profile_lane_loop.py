@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Where the time of the streaming runner goes (issue #5): XLA thunks per loop iteration.
 
-Run it with AIREC_XLA_SMALL_LOOPS=0: with the small-loop flag (airec_jax/xla_flags.py)
+Run it with AIREC_XLA_SMALL_LOOPS=0: with the small-loop flag (airec_jax/xla/xla_flags.py)
 XLA runs each loop as one compiled function, so there are no thunks inside to count.
 
 On a CPU every iteration of the lane loop runs one XLA thunk per fusion, copy, scatter
@@ -34,8 +34,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 
-from airec_jax import stream  # noqa: E402
-from airec_jax.args import Parser, add_cell_args, add_option_arg, bucket_batch  # noqa: E402
+from airec_jax.play import stream  # noqa: E402
+from airec_jax.cli.args import Parser, add_cell_args, add_option_arg, bucket_batch  # noqa: E402
 
 SKIP = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast"}
 

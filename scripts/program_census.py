@@ -18,7 +18,7 @@ sys.path.insert(0, ROOT)
 
 
 def main(argv=None):
-    from airec_jax.args import Parser, add_cell_args, bucket_batch
+    from airec_jax.cli.args import Parser, add_cell_args, bucket_batch
     ap = Parser(description=__doc__.splitlines()[0])
     add_cell_args(ap)
     args = ap.parse_args(argv)
@@ -27,7 +27,7 @@ def main(argv=None):
     import jax.extend
     from jax._src import source_info_util
 
-    from airec_jax import stream
+    from airec_jax.play import stream
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args)
     jaxpr = jax.make_jaxpr(lambda k, p, kn: stream.run_stream.__wrapped__(
         dom, cfg, k, p, kn, lanes, group))(keys, params, knobs)

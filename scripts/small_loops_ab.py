@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The XLA small-loop flag (airec_jax/xla_flags.py) on and off, on the same cell, same core.
+"""The XLA small-loop flag (airec_jax/xla/xla_flags.py) on and off, on the same cell, same core.
 
 XLA reads its flags once per process, so each side runs in its own subprocess: it
 compiles ``stream.run_stream`` for the cell's batch on one CPU device (no compilation
@@ -23,7 +23,7 @@ USER_FLAGS = os.environ.get("XLA_FLAGS", "")
 if "--child" not in sys.argv:
     os.environ["AIREC_XLA_SMALL_LOOPS"] = "0"
 
-from airec_jax.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
+from airec_jax.cli.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
                             positive_int)
 from xla_flags_ab import child, run_sides  # noqa: E402  (scripts/, beside this one)
 
@@ -37,17 +37,17 @@ def main():
     ap.add_argument("--repeats", type=positive_int("repeats"), default=5, help="timed runs per side")
     ap.add_argument("--rounds", type=positive_int("rounds"), default=1, help="off/on alternations")
     ap.add_argument("--threshold", type=positive_int("threshold"), default=None,
-                    help="bytes for the 'on' side (default: airec_jax.xla_flags.THRESHOLD)")
+                    help="bytes for the 'on' side (default: airec_jax.xla.xla_flags.THRESHOLD)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args, rest = ap.parse_known_args()
     if rest:
         fail(f"unknown arguments {' '.join(rest)}")
     if args.child:
         return child(args)
-    from airec_jax import xla_flags
+    from airec_jax.xla import xla_flags
     if xla_flags.KEY in USER_FLAGS:
         fail(f"XLA_FLAGS already sets {xla_flags.KEY}: unset it to compare both sides")
-    from airec_jax.args import build_cell
+    from airec_jax.cli.args import build_cell
     build_cell(args)                    # bad input fails here, in one line
     sides = []
     for side, value in SIDES:

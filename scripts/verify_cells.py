@@ -18,12 +18,12 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from airec_jax.runner import use_all_cpu_cores  # noqa: E402
+from airec_jax.play.runner import use_all_cpu_cores  # noqa: E402
 
 use_all_cpu_cores()
 
-from airec_jax import sweep  # noqa: E402
-from airec_jax.runner import run_cell  # noqa: E402
+from airec_jax.experiments import sweep  # noqa: E402
+from airec_jax.play.runner import run_cell  # noqa: E402
 
 # Per-episode results compared (those the file keeps: schema-1 files have the first
 # three; schema 2 adds the terminal and belief-empty flags and the intention metrics).

@@ -6,7 +6,7 @@ XLA reads ``XLA_FLAGS`` once per process, and a process's first compile pays one
 so the sides run in fresh subprocesses (one CPU device, no compilation cache) and
 alternate ``--rounds`` times. Each compiles ``stream.run_stream`` for the cell's batch,
 times ``--repeats`` runs and keeps the fastest, counts the while loops XLA hoisted into
-small calls (:mod:`airec_jax.xla_flags`), and hashes every output array. Prints each
+small calls (:mod:`airec_jax.xla.xla_flags`), and hashes every output array. Prints each
 round, then the fastest of each side and whether every output is identical.
 
   taskset -c 0 python3 scripts/xla_flags_ab.py --flags=--xla_backend_optimization_level=1 --rounds 3
@@ -27,7 +27,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from airec_jax.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
+from airec_jax.cli.args import (Parser, add_cell_args, add_option_arg, fail,  # noqa: E402
                             positive_int)
 
 
@@ -36,8 +36,9 @@ def child(args):
     import jax
     import numpy as np
 
-    from airec_jax import stream, xla_flags
-    from airec_jax.args import bucket_batch
+    from airec_jax.play import stream
+    from airec_jax.xla import xla_flags
+    from airec_jax.cli.args import bucket_batch
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args, lanes=args.lanes)
     t0 = time.perf_counter()
     compiled = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile()
@@ -91,7 +92,7 @@ def main():
         return child(args)
     if not all(f.startswith("--xla_") for f in args.flags.split()):
         fail(f"--flags must be XLA flags (--xla_NAME=VALUE ...), got {args.flags!r}")
-    from airec_jax.args import build_cell
+    from airec_jax.cli.args import build_cell
     build_cell(args)                    # bad input fails here, in one line
     base = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
     sides = (("base", base), ("flags", f"{base} {args.flags}"))

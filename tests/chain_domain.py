@@ -15,7 +15,7 @@ entry 1 = action 1 (feature 1); shaping is zero.
 """
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain
+from airec_jax.model.domain import Domain
 
 FIRST_REWARD = (1.0, 3.0)
 LAST_T = 3

@@ -13,7 +13,7 @@ os.environ.setdefault("AIREC_CAPACITY_FACTOR", "8")
 # set their own device count.
 os.environ.setdefault("AIREC_CPU_DEVICES", "1")
 
-from airec_jax.runner import enable_compilation_cache
+from airec_jax.play.runner import enable_compilation_cache
 
 enable_compilation_cache()
 

@@ -39,10 +39,10 @@ REJECTION_BUCKET_GROUP = "maintenance-rejection-bucket"
 
 def rejection_bucket_batch():
     """(domain, cfg, keys, params, knobs, lanes) of that batch."""
-    from airec_jax import registry
-    from airec_jax.batch import batch_keys
+    from airec_jax.model import registry
+    from airec_jax.play.batch import batch_keys
     from airec_jax.config import PlannerConfig, make_knobs
-    from airec_jax.runner import batched_params
+    from airec_jax.play.runner import batched_params
     maint = registry.get("maintenance").domain
     cfg = PlannerConfig(num_simulations=40, num_particles=300, belief_update="rejection")
     return (maint, cfg, batch_keys(2, np.arange(3)), batched_params(maint, {}, 3),

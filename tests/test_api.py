@@ -1,6 +1,6 @@
 """The public API (airec_jax.api): get_domain, Planner (plan/update), evaluate, errors.
 
-Shapes are shared with tests/test_cli.py (Tiger, 16 sims, 5 episodes, seed 3) so the
+Shapes are shared with tests/cli/test_cli.py (Tiger, 16 sims, 5 episodes, seed 3) so the
 persistent compilation cache serves them."""
 import json
 import subprocess
@@ -12,21 +12,21 @@ import pytest
 
 import airec_jax
 from airec_jax import ConfigError, Planner, evaluate, get_domain
-from airec_jax.episode import init_carry, real_step_keys
-from airec_jax.runner import run_cell
+from airec_jax.play.episode import init_carry, real_step_keys
+from airec_jax.play.runner import run_cell
 
 SIMS, EPISODES, SEED = 16, 5, 3
 
 
 def test_import_is_cheap_and_leaves_jax_alone():
-    code = ("import sys, airec_jax; from airec_jax import cpu_rng; "
+    code = ("import sys, airec_jax; from airec_jax.xla import cpu_rng; "
             "print('jax' in sys.modules, cpu_rng.APPLIED, airec_jax.__version__)")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.stdout.split() == ["False", "False", airec_jax.__version__], p.stderr
 
 
 def test_cpu_rng_version_scope():
-    from airec_jax import cpu_rng
+    from airec_jax.xla import cpu_rng
     assert cpu_rng.tested("0.4.30") and cpu_rng.tested("0.10.2")
     assert not cpu_rng.tested("0.4.29") and not cpu_rng.tested("0.11.0")
 
@@ -153,7 +153,7 @@ def test_wrong_use_names_the_argument():
 
 def test_paper_results_ship_with_the_package(repo_root):
     import os
-    from airec_jax import plots
+    from airec_jax.experiments import plots
     with open(plots.PACKAGED_PAPER_RESULTS) as f, \
             open(os.path.join(repo_root, "tests", "data", "paper_results.json")) as g:
         assert json.load(f) == json.load(g)

@@ -3,7 +3,8 @@ import math
 
 import pytest
 
-from airec_jax import peer_cpp, stats
+from airec_jax import stats
+from airec_jax.bench import peer_cpp
 
 
 def test_mean_se_uses_the_population_variance():

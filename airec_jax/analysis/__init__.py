@@ -1,0 +1,1 @@
+"""After the runs: the worker-model fit and the episode viewer. Imports play and below."""

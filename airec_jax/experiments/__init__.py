@@ -1,0 +1,1 @@
+"""Sweeps (cells, chunks, configs, presets, Ray) and their figures. Imports play and below."""

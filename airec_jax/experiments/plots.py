@@ -1,0 +1,462 @@
+"""Figures and Table 1 from a sweep's results folder, next to the paper's values.
+
+    make_all(results_dir, paper_path) -> [written paths]
+      RESULTS_DIR/figures/fig1_maintenance.png  (a) POMCP, (b) RAGE [, (c) PGS]: average
+          discounted return vs simulations, one curve per worker expertise
+      RESULTS_DIR/figures/fig3_assembly.png     RAGE vs POMCP (vs PGS) on Assembly
+      RESULTS_DIR/figures/<domain>_<setting>.png  every other (domain, setting) found:
+          each planner's return vs simulations (a user's own domain, Tiger, RockSample)
+      RESULTS_DIR/table1.md                     Table 1: best return per planner/problem,
+          and RAGE - POMCP in combined standard errors
+    Each figure is drawn only when the results hold cells of its problem.
+
+Our values are solid lines with SE error bars; the paper's (paper_results.json) are dashed,
+faded lines in the same colours with a faint SE band. Missing cells are simply not drawn.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Optional
+
+from airec_jax.io import write_text_atomic
+
+LEVELS = ("low", "medium", "high")
+LEVEL_COLOURS = {"low": "tab:blue", "medium": "tab:orange", "high": "tab:green"}
+LEVEL_MARKERS = {"low": "s", "medium": "o", "high": "*"}
+PLANNER_ORDER = ("rage", "pomcp", "pgs")        # the paper's Assembly legend: RAGE, POMCP
+PLANNER_LABELS = {"pomcp": "POMCP", "rage": "RAGE", "pgs": "PGS"}
+PLANNER_COLOURS = {"rage": "tab:red", "pomcp": "tab:blue", "pgs": "tab:green"}
+PLANNER_MARKERS = {"rage": "^", "pomcp": "s", "pgs": "D"}
+PAPER_TABLE_SIMS = 131072
+DODGE = 0.07          # octaves between our curves at the same budget
+
+
+# ---- data -------------------------------------------------------------------------------
+PACKAGED_PAPER_RESULTS = os.path.join(                      # airec_jax/data/
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "paper_results.json")
+
+
+def find_paper_results() -> Optional[str]:
+    """The paper's values the package ships (airec_jax/data/paper_results.json: every
+    point of its figures and its Table 1), or None if the file is missing."""
+    return PACKAGED_PAPER_RESULTS if os.path.isfile(PACKAGED_PAPER_RESULTS) else None
+
+
+def load_paper(path: Optional[str]) -> Optional[dict]:
+    if not path:
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def load_results(results_dir: str) -> list:
+    """Cell records (OUT/cells/*.json), or the rows of OUT/summary.csv if no cell files."""
+    from airec_jax.experiments import sweep
+    recs = sweep.collect(results_dir)
+    if not recs:
+        csv_path = os.path.join(results_dir, "summary.csv")
+        if os.path.isfile(csv_path):
+            recs = sweep.read_summary_csv(csv_path)
+    return recs
+
+
+def curves(records: list) -> dict:
+    """{(domain, setting, planner): [(sims, mean, se), ...] sorted by sims}."""
+    out = {}
+    for r in records:
+        try:
+            pt = (int(r["sims"]), float(r["discounted_return_mean"]),
+                  float(r["discounted_return_se"]))
+        except (KeyError, TypeError, ValueError):
+            continue
+        if not math.isfinite(pt[1]):
+            continue
+        out.setdefault((r["domain"], r["setting"], r["planner"]), []).append(pt)
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def paper_curve(paper: Optional[dict], domain: str, planner: str, level=None) -> list:
+    if not paper:
+        return []
+    node = paper.get("figures", {}).get(domain, {}).get(planner)
+    if level is not None and isinstance(node, dict):
+        node = node.get(level)
+    if not isinstance(node, list):
+        return []
+    return sorted((int(p["sims"]), float(p["mean"]), float(p["se"])) for p in node)
+
+
+def _meta(records):
+    eps = sorted({int(r["episodes"]) for r in records if "episodes" in r})
+    seeds = sorted({int(r["seed"]) for r in records if "seed" in r})
+    parts = []
+    if eps:
+        parts.append("episodes " + "/".join(map(str, eps)))
+    if seeds:
+        parts.append("seed " + "/".join(map(str, seeds)))
+    return ", ".join(parts)
+
+
+# ---- drawing ----------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _sims_label(n: int) -> str:
+    return f"{n // 1024}k" if n >= 1024 and n % 1024 == 0 else str(n)
+
+
+def _setup_axis(ax, xs):
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+    ax.set_xscale("log", base=2)
+    if xs:
+        lo, hi = min(xs), max(xs)
+        k0, k1 = int(math.floor(math.log2(lo))), int(math.ceil(math.log2(hi)))
+        step = 1 if k1 - k0 <= 8 else 2
+        ticks = [2 ** k for k in range(k0, k1 + 1, step)]
+        ax.xaxis.set_major_locator(FixedLocator(ticks))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: _sims_label(int(round(v)))))
+        ax.set_xlim(lo / 2 ** 0.35, hi * 2 ** 0.35)
+    ax.set_xlabel("Simulations per step")
+    ax.grid(True, which="major", alpha=0.3)
+
+
+def _draw_ours(ax, pts, colour, marker, label, dodge=0.0):
+    """Our curve; ``dodge`` shifts it sideways by that many octaves so that the error
+    bars of curves at the same budgets do not hide each other."""
+    if not pts:
+        return None
+    xs, ys, es = zip(*pts)
+    xs = [x * 2.0 ** dodge for x in xs]
+    return ax.errorbar(xs, ys, yerr=es, color=colour, marker=marker, markersize=5,
+                       linewidth=1.6, capsize=3, label=label, zorder=3)
+
+
+def _draw_paper(ax, pts, colour, label=None):
+    if not pts:
+        return None
+    xs, ys, es = zip(*pts)
+    ax.fill_between(xs, [y - e for y, e in zip(ys, es)], [y + e for y, e in zip(ys, es)],
+                    color=colour, alpha=0.10, linewidth=0, zorder=1)
+    return ax.plot(xs, ys, color=colour, linestyle="--", linewidth=1.3, alpha=0.55,
+                   label=label, zorder=2)[0]
+
+
+def _style_handles(have_ours, have_paper):
+    from matplotlib.lines import Line2D
+    hs = []
+    if have_ours:
+        hs.append(Line2D([], [], color="0.2", linewidth=1.6, marker="o", markersize=4,
+                         label="ours (mean \u00b1 SE)"))
+    if have_paper:
+        hs.append(Line2D([], [], color="0.2", linewidth=1.3, linestyle="--", alpha=0.55,
+                         label="paper (\u00b1 SE band)"))
+    return hs
+
+
+def _no_data(ax, have_ours, drew_any=None):
+    """Say so in the panel when we have no results for it (the paper's may be drawn)."""
+    drew_any = have_ours if drew_any is None else drew_any
+    if not drew_any:
+        ax.text(0.5, 0.5, "no results", transform=ax.transAxes, ha="center",
+                va="center", color="0.45", fontsize=10)
+    elif not have_ours:
+        ax.text(0.5, 0.04, "no results of ours yet (paper only)", transform=ax.transAxes,
+                ha="center", va="bottom", color="0.45", fontsize=9)
+
+
+def plot_maintenance(data: dict, paper: Optional[dict], path: str, meta: str = "") -> str:
+    """Figure 1: (a) POMCP, (b) RAGE (and (c) PGS if we have it) on Maintenance."""
+    from matplotlib.lines import Line2D
+    plt = _plt()
+    planners = ["pomcp", "rage"] + (["pgs"] if any(k[0] == "maintenance" and k[2] == "pgs"
+                                                   for k in data) else [])
+    fig, axes = plt.subplots(1, len(planners), figsize=(5.2 * len(planners), 4.6),
+                             sharey=True, squeeze=False)
+    axes = axes[0]
+    have_ours = have_paper = False
+    all_xs = [p[0] for k, v in data.items() if k[0] == "maintenance" for p in v]
+    all_xs += [p[0] for pl in planners for lv in LEVELS
+               for p in paper_curve(paper, "maintenance", pl, lv)]
+    for i, (ax, planner) in enumerate(zip(axes, planners)):
+        drew, drew_ours = False, False
+        for level in LEVELS:
+            ours = data.get(("maintenance", level, planner), [])
+            ref = paper_curve(paper, "maintenance", planner, level)
+            c = LEVEL_COLOURS[level]
+            if _draw_paper(ax, ref, c):
+                have_paper = drew = True
+            if _draw_ours(ax, ours, c, LEVEL_MARKERS[level], level.capitalize(),
+                          DODGE * (LEVELS.index(level) - 1)):
+                have_ours = drew = drew_ours = True
+        _setup_axis(ax, all_xs)
+        ax.set_title(f"({'abc'[i]}) {PLANNER_LABELS[planner]}")
+        _no_data(ax, drew_ours, drew)
+        if i == 0:
+            ax.set_ylabel("Avg. discounted return")
+        ax.tick_params(labelleft=True)
+    level_handles = [Line2D([], [], color=LEVEL_COLOURS[lv], marker=LEVEL_MARKERS[lv],
+                            linewidth=1.6, label=lv.capitalize()) for lv in LEVELS]
+    handles = level_handles + _style_handles(have_ours, have_paper)
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+    title = "Maintenance: worker expertise low / medium / high"
+    fig.suptitle(title + (f"  ({meta})" if meta else ""), fontsize=11)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.97))
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") -> str:
+    """The Assembly figure: RAGE vs POMCP (vs PGS); one panel per Assembly setting run."""
+    plt = _plt()
+    settings = sorted({k[1] for k in data if k[0] == "assembly"},
+                      key=lambda s: (s != "default", s)) or ["default"]
+    fig, axes = plt.subplots(1, len(settings), figsize=(6.4 * len(settings), 5.0),
+                             sharey=True, squeeze=False)
+    axes = axes[0]
+    have_ours = have_paper = False
+    from matplotlib.lines import Line2D
+    planners_seen = []
+    for i, (ax, setting) in enumerate(zip(axes, settings)):
+        xs, drew, drew_ours = [], False, False
+        for planner in PLANNER_ORDER:
+            ours = data.get(("assembly", setting, planner), [])
+            ref = paper_curve(paper, "assembly", planner)
+            c = PLANNER_COLOURS[planner]
+            if _draw_paper(ax, ref, c):
+                have_paper = drew = True
+            if _draw_ours(ax, ours, c, PLANNER_MARKERS[planner], PLANNER_LABELS[planner],
+                          DODGE * (PLANNER_ORDER.index(planner) - 1)):
+                have_ours = drew = True
+                drew_ours = True
+            if (ours or ref) and planner not in planners_seen:
+                planners_seen.append(planner)
+            xs += [p[0] for p in ours + ref]
+        _setup_axis(ax, xs)
+        desc = {"default": "the model's 7-container layout",
+                "paper": "the paper's 6-container layout"}.get(setting, setting)
+        ax.set_title(f"setting {setting}: {desc}", fontsize=10)
+        _no_data(ax, drew_ours, drew)
+        if i == 0:
+            ax.set_ylabel("Avg. discounted return")
+        ax.tick_params(labelleft=True)
+    handles = [Line2D([], [], color=PLANNER_COLOURS[p], marker=PLANNER_MARKERS[p],
+                      linewidth=1.6, label=PLANNER_LABELS[p]) for p in planners_seen]
+    handles += _style_handles(have_ours, have_paper)
+    ncol = len(handles) if len(settings) > 1 else min(len(handles), 3)
+    rows = -(-len(handles) // max(ncol, 1))
+    if handles:
+        fig.legend(handles=handles, loc="lower center", ncol=ncol, frameon=False,
+                   bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle("Performance in Assembly" + (f"  ({meta})" if meta else ""), fontsize=11)
+    fig.tight_layout(rect=(0, 0.035 + 0.055 * rows, 1, 0.97))
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def domain_label(domain: str) -> str:
+    """A person's name for a domain: ``Maintenance``; a user's ``pkg.mod:ClassName`` is
+    ``ClassName``."""
+    return domain.rsplit(":", 1)[-1] if ":" in domain else domain.capitalize()
+
+
+def figure_name(domain: str, setting: str) -> str:
+    """File name of the figure of one (domain, setting): letters, digits, '-' and '_'."""
+    import re
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", f"{domain_label(domain)}_{setting}").strip("_")
+    return f"{stem.lower()}.png"
+
+
+def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "") -> str:
+    """Any (domain, setting): each planner's average discounted return vs simulations."""
+    from matplotlib.lines import Line2D
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    planners = [p for p in PLANNER_ORDER if (domain, setting, p) in data] + sorted(
+        p for (d, st, p) in data if (d, st) == (domain, setting) and p not in PLANNER_ORDER)
+    xs, handles = [], []
+    for j, planner in enumerate(planners):
+        pts = data[(domain, setting, planner)]
+        colour = PLANNER_COLOURS.get(planner, f"C{j}")
+        marker = PLANNER_MARKERS.get(planner, "o")
+        _draw_ours(ax, pts, colour, marker, PLANNER_LABELS.get(planner, planner),
+                   DODGE * (j - (len(planners) - 1) / 2))
+        xs += [p[0] for p in pts]
+        handles.append(Line2D([], [], color=colour, marker=marker, linewidth=1.6,
+                              label=PLANNER_LABELS.get(planner, planner)))
+    _setup_axis(ax, xs)
+    ax.set_ylabel("Avg. discounted return")
+    ax.legend(handles=handles + _style_handles(bool(handles), False), frameon=False)
+    ax.set_title(f"{domain_label(domain)}, setting {setting}"
+                 + (f"  ({meta})" if meta else ""), fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _save(fig, path):
+    """savefig into memory, then write atomically (no half-written PNG on a kill)."""
+    import io
+    from airec_jax.io import write_bytes_atomic
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=130, format="png")
+    write_bytes_atomic(path, buf.getvalue())
+
+
+# ---- Table 1 ----------------------------------------------------------------------------
+def _fmt(mean, se, sims=None, paper=False):
+    s = f"{mean:g} \u00b1 {se:g}" if paper else f"{mean:.2f} \u00b1 {se:.2f}"
+    return s + (f" ({sims})" if sims is not None else "")
+
+
+def table1(data: dict, paper: Optional[dict], meta: str = "",
+           episodes: Optional[dict] = None) -> str:
+    """Markdown Table 1: Problem | Planner | ours (best, largest budget) | paper, then
+    RAGE - POMCP in combined standard errors per problem. ``episodes``: {(domain,
+    setting, planner, sims): episodes} (shown with the largest budget's value). The
+    paper's problems are listed when the results hold Maintenance or Assembly cells."""
+    episodes = episodes or {}
+    paper_rows = {}
+    for row in (paper or {}).get("table1_best", []):
+        key = (row["problem"], row.get("setting"))
+        paper_rows[key] = row
+    # The paper's problems (with its values) whenever the results hold either of its
+    # domains; a folder of other domains lists only what it holds.
+    papers = bool({k[0] for k in data} & {"maintenance", "assembly"})
+    problems = [("maintenance", lv, f"Maintenance, {lv.capitalize()}") for lv in LEVELS
+                if papers]
+    asm = sorted({k[1] for k in data if k[0] == "assembly"},
+                 key=lambda s: (s != "default", s)) or ["default"]
+    for s in asm if papers else ():
+        problems.append(("assembly", s, "Assembly" if asm == ["default"]
+                         else f"Assembly ({s})"))
+    listed = {(d, s) for d, s, _ in problems}
+    for d, s in sorted({(k[0], k[1]) for k in data} - listed):
+        problems.append((d, s, f"{domain_label(d)}, {s}"))
+    have_pgs = any(k[2] == "pgs" for k in data)
+    planners = ["pomcp", "rage"] + (["pgs"] if have_pgs else [])
+
+    lines = [
+        "# Table 1: performance summary",
+        "",
+        "Average discounted return \u00b1 standard error. *Ours, best*: the budget with the "
+        "highest mean among those run (its simulations per step in brackets; picking the "
+        "maximum of noisy means flatters it slightly). *Ours, largest*: the largest budget "
+        "run. *Paper*: its Table 1, whose values are the "
+        f"{PAPER_TABLE_SIMS}-simulation points of its figures."
+        + (f" Ours: {meta}." if meta else ""),
+        "",
+        "| Problem | Planner | Ours, best (sims) | Ours, largest (sims, episodes) | Paper "
+        f"({PAPER_TABLE_SIMS} sims) |",
+        "|---|---|---|---|---|",
+    ]
+    for domain, setting, label in problems:
+        prow = paper_rows.get((domain, setting)) or (
+            paper_rows.get((domain, None)) if domain == "assembly" else None)
+        rows = []
+        for planner in planners:
+            pts = data.get((domain, setting, planner), [])
+            ref = prow.get(planner) if prow else None
+            if not pts and not ref:
+                continue
+            if pts:
+                best = max(pts, key=lambda p: p[1])
+                last = pts[-1]
+                ours_best = _fmt(best[1], best[2], best[0])
+                ours_last = _fmt(last[1], last[2], last[0])
+                n = episodes.get((domain, setting, planner, last[0]))
+                if n is not None:
+                    ours_last = ours_last[:-1] + f", {n} ep)"
+            else:
+                ours_best = ours_last = "\u2014"
+            paper_val = _fmt(ref[0], ref[1], paper=True) if ref else "\u2014"
+            rows.append((PLANNER_LABELS[planner], ours_best, ours_last, paper_val))
+        for j, (pl, a, b, c) in enumerate(rows):
+            lines.append(f"| {label if j == 0 else ''} | {pl} | {a} | {b} | {c} |")
+    lines += _differences(data, problems, paper_rows, episodes)
+    if not paper:
+        lines += ["", "The paper's values were not available (no paper_results.json)."]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def combined_se_units(a: tuple, b: tuple) -> float:
+    """(mean_a - mean_b) / sqrt(se_a^2 + se_b^2) for (mean, se) pairs (NaN if both SEs
+    are 0)."""
+    se = math.hypot(a[1], b[1])
+    return (a[0] - b[0]) / se if se > 0 else float("nan")
+
+
+def _differences(data, problems, paper_rows, episodes) -> list:
+    """RAGE - POMCP at the largest budget both ran, in combined standard errors, beside
+    the paper's (its Table 1 values)."""
+    rows = []
+    for domain, setting, label in problems:
+        rage = {p[0]: p for p in data.get((domain, setting, "rage"), [])}
+        pomcp = {p[0]: p for p in data.get((domain, setting, "pomcp"), [])}
+        common = sorted(set(rage) & set(pomcp))
+        if not common:
+            continue
+        n = common[-1]
+        r, p = rage[n][1:], pomcp[n][1:]
+        eps = "/".join(str(episodes[k]) for k in ((domain, setting, "pomcp", n),
+                                                   (domain, setting, "rage", n))
+                       if k in episodes)
+        prow = paper_rows.get((domain, setting)) or (
+            paper_rows.get((domain, None)) if domain == "assembly" else None)
+        ref = "\u2014"
+        if prow and prow.get("rage") and prow.get("pomcp"):
+            pr, pp = prow["rage"], prow["pomcp"]
+            ref = f"{pr[0] - pp[0]:+.2f} ({combined_se_units(pr, pp):+.1f} SE)"
+        rows.append(f"| {label} | {n} | {eps or '?'} | {r[0] - p[0]:+.2f} | "
+                    f"{combined_se_units(r, p):+.1f} | {ref} |")
+    if not rows:
+        return []
+    return ["", "RAGE \u2212 POMCP at the largest budget both planners ran, in combined "
+            "standard errors, (mean_RAGE \u2212 mean_POMCP) / sqrt(SE_RAGE\u00b2 + "
+            "SE_POMCP\u00b2); the paper's from its Table 1.", "",
+            "| Problem | sims | episodes (POMCP/RAGE) | RAGE \u2212 POMCP | in SE | paper |",
+            "|---|---|---|---|---|---|", *rows]
+
+
+def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
+    """Write the figures and Table 1 for ``results_dir``; returns the written paths."""
+    records = load_results(results_dir)
+    data = curves(records)
+    paper = load_paper(paper_path)
+    meta = _meta(records)
+    fig_dir = os.path.join(results_dir, "figures")
+    domains = {k[0] for k in data}
+    written = []
+    if "maintenance" in domains:
+        written.append(plot_maintenance(
+            data, paper, os.path.join(fig_dir, "fig1_maintenance.png"), meta))
+    if "assembly" in domains:
+        written.append(plot_assembly(
+            data, paper, os.path.join(fig_dir, "fig3_assembly.png"), meta))
+    for domain, setting in sorted({(k[0], k[1]) for k in data}):
+        if domain not in ("maintenance", "assembly"):
+            written.append(plot_problem(
+                data, domain, setting,
+                os.path.join(fig_dir, figure_name(domain, setting)), meta))
+    episodes = {}
+    for r in records:
+        try:
+            episodes[(r["domain"], r["setting"], r["planner"], int(r["sims"]))] = \
+                int(r["episodes"])
+        except (KeyError, TypeError, ValueError):
+            continue
+    table_path = os.path.join(results_dir, "table1.md")
+    write_text_atomic(table_path, table1(data, paper, meta, episodes))
+    written.append(table_path)
+    return written

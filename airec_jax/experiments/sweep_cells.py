@@ -1,0 +1,378 @@
+"""Sweep cells and their storage: what a cell is and how its result is kept on disk.
+
+A :class:`Cell` is one point of a sweep's grid (domain, setting, planner, sims) with the
+episodes, seed, particles and options it is played with; its ``hash`` (of
+:meth:`Cell.identity`) is what a restarted sweep compares with a cell file before reusing
+it: a file whose identity differs from the request is never overwritten silently
+(:func:`classify`: ``done``, ``extend`` when only more episodes are asked for, else
+``differs`` with the differing fields). Episode i depends only on (seed, i), so a cell
+is extended by playing episodes have..want-1 only and merging (:func:`merge_parts`: the
+per-episode arrays concatenated, every statistic recomputed from them, so the merged cell
+equals a fresh one; wall and compile seconds are summed and each part is listed in
+``parts``). Every finished cell is one JSON file, ``OUT/cells/<domain>-<setting>-<planner>-
+<sims>.json`` (:func:`cell_path`, :func:`read_cell_file`, :func:`check_cell_file`), and
+``OUT/summary.csv`` is rebuilt from all of them (:func:`write_summary_csv`).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import glob
+import hashlib
+import io as _io
+import json
+import os
+from typing import Iterable, Optional
+
+from airec_jax.io import write_text_atomic
+from airec_jax.stats import mean_se
+from airec_jax.play.traces import cell_statistics  # noqa: F401 - how cells are summarised
+
+CSV_COLUMNS = (
+    "domain", "setting", "planner", "sims", "episodes", "seed",
+    "discounted_return_mean", "discounted_return_se",
+    "undiscounted_return_mean", "undiscounted_return_se",
+    "terminal_fraction", "mean_steps", "belief_empty_episodes",
+    "wall_seconds", "compile_seconds", "sims_per_second",
+    "git_commit", "jax_version", "device",
+)
+SCHEMA_VERSION = 2      # 2: every per-episode list and the intention columns
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One point of the grid: ``episodes`` episodes (indices 0..) from ``seed``.
+
+    ``first_episode`` > 0 marks a part: episodes first_episode .. episodes-1 are still to
+    play (the others are finished); it is not part of the identity, which is always that
+    of the whole cell."""
+    domain: str
+    setting: str
+    planner: str
+    sims: int
+    episodes: int
+    seed: int = 0
+    particles: Optional[int] = None
+    options: tuple = ()           # sorted (name, value) pairs passed to run_cell
+    first_episode: int = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}"
+
+    def identity(self) -> dict:
+        return {"domain": self.domain, "setting": self.setting, "planner": self.planner,
+                "sims": self.sims, "episodes": self.episodes, "seed": self.seed,
+                "first_episode": 0, "particles": self.particles,
+                "options": dict(self.options)}
+
+    @property
+    def hash(self) -> str:
+        return _hash(self.identity())
+
+    @property
+    def work(self) -> int:
+        """Cost proxy for ordering and the ETA: simulations per step times episodes."""
+        return self.sims * (self.episodes - self.first_episode)
+
+    def part(self, first_episode: int) -> "Cell":
+        """The rest of this cell once episodes 0 .. first_episode-1 are finished."""
+        return dataclasses.replace(self, first_episode=first_episode)
+
+    def run_kwargs(self) -> dict:
+        kw = dict(domain=self.domain, setting=self.setting, planner=self.planner,
+                  sims=self.sims, episodes=self.episodes - self.first_episode,
+                  seed=self.seed, particles=self.particles, **dict(self.options))
+        if self.first_episode:
+            kw["first_episode"] = self.first_episode
+        return kw
+
+
+def _hash(obj) -> str:
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def config_hash(config: dict) -> str:
+    """Hash of a normalised config (``out`` and ``chunk_episodes`` excluded: where the
+    results go and how a cell is cut into chunks change no number)."""
+    return _hash({k: v for k, v in config.items() if k not in ("out", "chunk_episodes")})
+
+
+# Rough relative cost of a step per domain, to break ties between equal budgets.
+DOMAIN_COST = {"tiger": 0, "maintenance": 1, "rocksample": 2, "assembly": 3}
+PLANNER_COST = {"pomcp": 0, "pgs": 1, "rage": 2}
+
+
+def order_cells(cells: Iterable[Cell]) -> list:
+    """Cheap cells first (by sims, then episodes, domain, planner), so a killed sweep has
+    the most cells done."""
+    return sorted(cells, key=lambda c: (c.sims, c.episodes, DOMAIN_COST.get(c.domain, 9),
+                                        c.domain, PLANNER_COST.get(c.planner, 9),
+                                        c.planner, c.setting))
+
+
+def cell_path(out: str, cell: Cell) -> str:
+    return os.path.join(out, "cells", cell.name + ".json")
+
+
+def read_cell_file(path: str):
+    """(record, problem): the parsed record, or None and why it cannot be used."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        return None, "missing"
+    except OSError as e:
+        return None, f"unreadable ({e.strerror})"
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        return None, "corrupt (not UTF-8)"
+    if not text.strip():
+        return None, "empty"
+    try:
+        rec = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        return None, "truncated or corrupt JSON"
+    if not isinstance(rec, dict):
+        return None, "not a JSON object"
+    missing = [k for k in CSV_COLUMNS + ("cell", "cell_hash") if k not in rec]
+    if missing:
+        return None, f"incomplete (missing {', '.join(missing[:3])})"
+    problem = validate_record(rec)
+    if problem:
+        return None, f"inconsistent ({problem})"
+    return rec, None
+
+
+# Per-episode lists every cell keeps (schema 2; schema 1 kept the first three only), and
+# the intention metrics per episode as columns ({variable: {metric: [...]}}): a merged cell
+# recomputes every statistic from them (:func:`cell_statistics`), so it equals a fresh one.
+EPISODE_ARRAYS = ("episode_returns", "episode_undiscounted_returns", "episode_steps",
+                  "episode_terminal", "episode_belief_empty")
+SCHEMA1_ARRAYS = EPISODE_ARRAYS[:3]
+EPISODE_COLUMNS = "episode_intentions"
+# What cell_statistics derives from the per-episode data (checked when a file is read).
+STATISTICS = ("discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
+              "undiscounted_return_se", "terminal_fraction", "mean_steps",
+              "belief_empty_episodes", "intentions")
+
+
+def schema_of(rec: dict) -> int:
+    """2 when the record keeps every per-episode list and the intention columns (it can
+    be merged exactly), else 1 (returns and steps per episode only)."""
+    return 2 if all(k in rec for k in EPISODE_ARRAYS + (EPISODE_COLUMNS,)) else 1
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def validate_record(rec: dict) -> Optional[str]:
+    """Why a parsed cell record cannot be used (None: it is consistent): every
+    per-episode list holds ``episodes`` values of the right kind and every statistic
+    equals what those lists give (a hand-edited mean, a cut list or a count that
+    disagrees with the arrays is caught here and the cell is redone)."""
+    n = rec.get("episodes")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        return f"episodes is {json.dumps(n)}, not a positive integer"
+    schema = schema_of(rec)
+    for k in (EPISODE_ARRAYS if schema == 2 else SCHEMA1_ARRAYS):
+        v = rec.get(k)
+        if not isinstance(v, list):
+            return f"{k} is {'missing' if v is None else 'not a list'}"
+        if len(v) != n:
+            return f"{k} has {len(v)} values for {n} episodes"
+        want_bool = k in ("episode_terminal", "episode_belief_empty")
+        if not all(isinstance(x, bool) if want_bool else _is_number(x) for x in v):
+            return f"{k} holds a value that is not a {'bool' if want_bool else 'number'}"
+    if not all(isinstance(x, int) for x in rec["episode_steps"]):
+        return "episode_steps holds a value that is not an integer"
+    if schema == 2:
+        cols = rec[EPISODE_COLUMNS]
+        if not isinstance(cols, dict) or not all(
+                isinstance(c, dict) and all(isinstance(v, list) and len(v) == n and all(
+                    x is None or _is_number(x) for x in v) for v in c.values())
+                for c in cols.values()):
+            return f"{EPISODE_COLUMNS} is not {{variable: {{metric: [{n} numbers]}}}}"
+        want = cell_statistics(rec)
+    else:
+        import numpy as np
+        d_mean, d_se = mean_se(rec["episode_returns"])
+        u_mean, u_se = mean_se(rec["episode_undiscounted_returns"])
+        want = {"discounted_return_mean": d_mean, "discounted_return_se": d_se,
+                "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+                "mean_steps": float(np.mean(rec["episode_steps"]))}
+    for k, v in want.items():
+        if rec.get(k) != v:
+            return f"{k} is {json.dumps(rec.get(k))[:40]}, its episodes give " \
+                   f"{json.dumps(v)[:40]}"
+    return None
+
+
+def cell_differences(rec: dict, cell: Cell) -> dict:
+    """{field: (finished value, requested value)} where a finished record's identity
+    differs from ``cell``'s (empty: the same cell)."""
+    have = rec.get("cell") if isinstance(rec.get("cell"), dict) else {}
+    want = cell.identity()
+    diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
+    diff.update({k: (have[k], None) for k in have if k not in want})
+    if not diff and rec.get("cell_hash") != cell.hash:
+        diff["cell_hash"] = (rec.get("cell_hash"), cell.hash)
+    return diff
+
+
+def _extendable(rec: dict, diff: dict) -> bool:
+    if set(diff) != {"episodes"}:
+        return False
+    have, want = diff["episodes"]
+    return isinstance(have, int) and isinstance(want, int) and 0 < have < want
+
+
+def classify(out: str, cell: Cell):
+    """(status, record, detail) of ``cell``'s file in ``out``:
+
+    * ``missing``; ``corrupt`` (detail: why; it is redone);
+    * ``done``: the same identity, reused;
+    * ``extend``: the same cell with fewer episodes (detail: how many are finished); only
+      the missing episodes are played and merged;
+    * ``differs``: anything else, including fewer episodes than are finished (detail:
+      {field: (finished, requested)}); never overwritten without ``--force``.
+    """
+    rec, problem = read_cell_file(cell_path(out, cell))
+    if rec is None:
+        return ("missing" if problem == "missing" else "corrupt"), None, problem
+    diff = cell_differences(rec, cell)
+    if not diff:
+        return "done", rec, None
+    if _extendable(rec, diff):
+        return "extend", rec, diff["episodes"][0]
+    return "differs", rec, diff
+
+
+def describe_differences(diff: dict) -> str:
+    return ", ".join(f"{k} {json.dumps(a)} -> {json.dumps(b)}" for k, (a, b) in diff.items())
+
+
+def check_cell_file(out: str, cell: Cell):
+    """(record or None, status): 'done' (record given), 'missing', or a phrase saying why
+    the file is not reused as it is (corrupt, extendable, or made for another request)."""
+    status, rec, detail = classify(out, cell)
+    if status == "done":
+        return rec, "done"
+    if status == "missing":
+        return None, "missing"
+    if status == "corrupt":
+        return None, detail
+    if status == "extend" and schema_of(rec) == 1:
+        return None, (f"extend {detail} -> {cell.episodes} episodes (a schema-1 file: "
+                      f"episodes 0..{detail - 1} are replayed, each checked against it)")
+    if status == "extend":
+        return None, f"extend {detail} -> {cell.episodes} episodes"
+    return None, f"differs: {describe_differences(detail)}"
+
+
+def merge_parts(rec: dict, summary: dict) -> dict:
+    """A finished record of episodes 0..n-1 plus run_cell's summary of episodes n..m-1:
+    the record of episodes 0..m-1, equal to a fresh one in every per-episode list and
+    every statistic (:func:`cell_statistics` of the concatenated lists, the code a
+    fresh run uses). Both must keep every per-episode list (schema 2: see
+    :func:`schema_of`). wall_seconds and compile_seconds are the sums over the parts;
+    ``parts`` lists each part's episodes, seconds, batch, commit and device."""
+    from airec_jax.model.intentions import concat_columns
+    n = rec["episodes"]
+    if summary.get("first_episode") != n:
+        raise ValueError(f"part starts at episode {summary.get('first_episode')}, "
+                         f"expected {n}")
+    for r, what in ((rec, "finished record"), (summary, "new part")):
+        if schema_of(r) != 2:
+            raise ValueError(f"the {what} keeps no per-episode terminal, belief-empty "
+                             "and intention lists (schema 1): it cannot be merged exactly")
+    merged = dict(summary)
+    for k in EPISODE_ARRAYS:
+        merged[k] = list(rec[k]) + list(summary[k])
+    merged[EPISODE_COLUMNS] = concat_columns(rec[EPISODE_COLUMNS], summary[EPISODE_COLUMNS])
+    merged.update(cell_statistics(merged))
+    merged["episodes"], merged["first_episode"] = len(merged["episode_returns"]), 0
+    merged["wall_seconds"] = float(rec["wall_seconds"]) + float(summary["wall_seconds"])
+    merged["compile_seconds"] = float(rec["compile_seconds"]) + \
+        float(summary["compile_seconds"])
+    total_sims = int(sum(merged["episode_steps"])) * int(summary["sims"])
+    merged["sims_per_second"] = total_sims / merged["wall_seconds"] \
+        if merged["wall_seconds"] > 0 else float("nan")
+    parts = rec.get("parts") or [_part_info(rec, 0)]
+    merged["parts"] = parts + [_part_info(summary, n)]
+    return merged
+
+
+def _part_info(r: dict, first: int) -> dict:
+    return {"first_episode": first, "episodes": r["episodes"],
+            "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
+            "batch_cells": r.get("batch_cells", 1),
+            "batch_episodes": r.get("batch_episodes"),
+            "git_commit": r.get("git_commit"), "device": r.get("device"),
+            "finished_at": r.get("finished_at")}
+
+
+def seconds_per_episode(rec: dict) -> Optional[float]:
+    """Measured run seconds per episode of a record (its parts: a batch's seconds
+    shared over the batch's episodes); None when nothing was measured."""
+    parts = rec.get("parts") or [_part_info(rec, 0)]
+    wall = eps = 0.0
+    for p in parts:
+        w, e = p.get("wall_seconds"), p.get("episodes")
+        if not _is_number(w) or not _is_number(e) or e <= 0:
+            continue
+        batch = p.get("batch_episodes")
+        if not _is_number(batch) or batch <= 0:
+            batch = e * max(int(p.get("batch_cells") or rec.get("batch_cells") or 1), 1)
+        wall += float(w) * e / batch
+        eps += e
+    return wall / eps if eps and wall > 0 else None
+
+
+def collect(out: str, skipped: Optional[list] = None) -> list:
+    """All usable cell records under OUT/cells, sorted by domain, setting, planner, sims.
+    ``skipped``: a list that receives (file name, why) for every file left out."""
+    recs = []
+    for path in glob.glob(os.path.join(out, "cells", "*.json")):
+        if os.path.basename(path).startswith("."):
+            continue
+        rec, problem = read_cell_file(path)
+        if rec is not None:
+            recs.append(rec)
+        elif skipped is not None:
+            skipped.append((os.path.basename(path), problem))
+    recs.sort(key=lambda r: (r["domain"], r["setting"], r["planner"], r["sims"]))
+    return recs
+
+
+def write_summary_csv(out: str, records: Optional[list] = None) -> str:
+    records = collect(out) if records is None else records
+    buf = _io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for r in records:
+        w.writerow([_csv_value(r.get(k)) for k in CSV_COLUMNS])
+    path = os.path.join(out, "summary.csv")
+    write_text_atomic(path, buf.getvalue())
+    return path
+
+
+def _csv_value(v):
+    if isinstance(v, float):
+        return repr(v)
+    return "" if v is None else v
+
+
+def read_summary_csv(path: str) -> list:
+    """Rows of summary.csv with numbers converted back."""
+    ints = {"sims", "episodes", "seed", "belief_empty_episodes"}
+    strs = {"domain", "setting", "planner", "git_commit", "jax_version", "device"}
+    rows = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            rows.append({k: (v if k in strs else int(v) if k in ints else float(v))
+                         for k, v in row.items()})
+    return rows

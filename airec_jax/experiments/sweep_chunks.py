@@ -1,0 +1,139 @@
+"""Chunks: how a sweep cuts a long cell so that a stop loses minutes, not the cell.
+
+A cell's pending episodes play in *chunks* of K episodes per cell (cells that play as
+one batch take one chunk each per batch). Each finished chunk is merged into the cell's
+file at once (:func:`airec_jax.experiments.sweep_cells.merge_parts`), so the file always holds a
+finished cell of episodes 0..have-1 and the next run of the same command goes on from
+there; episode i depends only on (seed, i), so the merged cell equals one uninterrupted
+run in every per-episode list and statistic.
+
+K is ``chunk_episodes`` when given (``airec sweep --chunk-episodes K``, or the config's
+``chunk_episodes``); otherwise it is sized so that one batch is at most about
+:data:`CHUNK_SECONDS` of run time, from the best estimate of the seconds per episode at
+hand (:class:`Estimator`): what this sweep measured for the cell, else the cell file's
+own parts, else the nearest budget of a finished cell of the same domain and planner in
+the folder (scaled by the budget), else a conservative guess from the domain's
+``max_steps`` and the budget. K is rounded down to a power of two, so a long cell plays
+through few distinct batch shapes (each shape compiles once, then comes from the
+persistent compilation cache).
+
+:class:`CellRun` is one cell's state in a running sweep: its finished episodes, its
+record and, while a schema-1 file is replayed to gain per-episode intention metrics,
+that old record, against which every replayed episode is checked.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+from airec_jax.experiments.sweep_cells import SCHEMA1_ARRAYS, Cell, seconds_per_episode
+
+CHUNK_SECONDS = 600.0          # about 10 minutes of run time per batch by default
+# Before anything is measured: seconds per simulation of one real step. Maintenance
+# takes 1-25 us per simulation on one core (POMCP .. RAGE) and Assembly more; this
+# errs towards smaller chunks, which only costs an extra batch shape.
+GUESS_SECONDS_PER_SIMULATION = 2e-5
+
+
+def floor_pow2(x: float) -> int:
+    """The largest power of two <= x (1 for x < 2)."""
+    k = 1
+    while k * 2 <= x:
+        k *= 2
+    return k
+
+
+@dataclasses.dataclass
+class CellRun:
+    """A cell in a running sweep: ``cell`` is the whole request (``episodes`` wanted),
+    ``have`` the episodes its file holds (``rec``, None when 0). ``check``: a schema-1
+    record being replayed (upgrade), compared episode by episode."""
+    cell: Cell
+    have: int = 0
+    rec: Optional[dict] = None
+    check: Optional[dict] = None
+    measured: Optional[float] = None      # seconds per episode measured in this sweep
+    failed: bool = False
+    problem: Optional[str] = None         # why a replay stopped (a differing episode)
+
+    @property
+    def name(self) -> str:
+        return self.cell.name
+
+    @property
+    def left(self) -> int:
+        return self.cell.episodes - self.have
+
+    @property
+    def live(self) -> bool:
+        return self.left > 0 and not self.failed
+
+    def next_chunk(self, k: int) -> Cell:
+        """The part of episodes have .. have + min(k, left) - 1 (a Cell whose identity is
+        the cell's once that chunk is merged)."""
+        return dataclasses.replace(self.cell, episodes=self.have + min(k, self.left),
+                                   first_episode=self.have)
+
+    def replay_mismatch(self, merged: dict) -> Optional[str]:
+        """Where the merged record's episodes differ from the schema-1 record being
+        replayed (None: equal wherever both have the episode)."""
+        if self.check is None:
+            return None
+        n = min(merged["episodes"], int(self.check["episodes"]))
+        for k in SCHEMA1_ARRAYS:
+            for i in range(n):
+                if merged[k][i] != self.check[k][i]:
+                    return (f"episode {i}: {k} {merged[k][i]!r}, the schema-1 file has "
+                            f"{self.check[k][i]!r}")
+        return None
+
+
+class Estimator:
+    """Seconds per episode of a cell, from the best source at hand (see the module
+    docstring); ``add`` feeds it every record written during the sweep."""
+
+    def __init__(self, records=()):
+        self.rates = {}                   # (domain, planner) -> {sims: seconds/episode}
+        for r in records:
+            self.add(r)
+
+    def add(self, rec: dict) -> None:
+        s = seconds_per_episode(rec)
+        if s is not None and isinstance(rec.get("sims"), int) and rec["sims"] > 0:
+            self.rates.setdefault((rec.get("domain"), rec.get("planner")), {})[
+                rec["sims"]] = s
+
+    def seconds(self, run: CellRun) -> tuple:
+        """(seconds per episode, where the figure comes from)."""
+        if run.measured:
+            return run.measured, "measured"
+        for rec in (run.rec, run.check):
+            s = seconds_per_episode(rec) if rec else None
+            if s:
+                return s, "the cell file"
+        c = run.cell
+        near = self.rates.get((c.domain, c.planner))
+        if near:
+            sims = min(near, key=lambda s: abs(s - c.sims))
+            return near[sims] * c.sims / sims, f"{c.domain} {c.planner} at {sims} sims"
+        return _max_steps(c) * c.sims * GUESS_SECONDS_PER_SIMULATION, "a guess"
+
+    def chunk_episodes(self, runs, explicit: Optional[int] = None) -> int:
+        """K for one batch of ``runs`` (the cells played together)."""
+        if explicit is not None:
+            return int(explicit)
+        per_batch_episode = sum(self.seconds(r)[0] for r in runs)
+        return floor_pow2(CHUNK_SECONDS / per_batch_episode) if per_batch_episode > 0 \
+            else max(r.left for r in runs)
+
+    def remaining(self, runs) -> float:
+        """Run seconds left for ``runs`` (their episodes still to play)."""
+        return sum(r.left * self.seconds(r)[0] for r in runs if r.live)
+
+
+def _max_steps(cell: Cell) -> int:
+    try:
+        from airec_jax.model import registry
+        return int(registry.get(cell.domain, cell.setting).domain.max_steps)
+    except Exception:  # noqa: BLE001 - only a guess
+        return 100

@@ -1,0 +1,35 @@
+"""The sequential reference runner: one episode at a time with the readable reference
+search (:func:`airec_jax.search.search.search`), vmapped for a batch. The fast runners
+(:mod:`airec_jax.play.batch`, :mod:`airec_jax.play.stream`) must equal it bit for bit.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+
+from airec_jax.search import search as search_lib
+from airec_jax.xla import xla_options
+from airec_jax.config import PlannerConfig
+from airec_jax.play.episode import (EpisodeResult, init_carry, real_step, real_step_keys,
+                               result, search_count)
+
+
+def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult:
+    """One episode with the sequential reference search (vmap it for a batch)."""
+    c0, k_steps = init_carry(domain, cfg, key, params, knobs)
+
+    def body(c):
+        keys = real_step_keys(k_steps, c.t)
+        out = search_lib.search(domain, cfg, knobs, params, keys[0], c.belief,
+                                search_count(c), c.table)
+        return real_step(domain, cfg, knobs, params, c, keys, out)
+
+    T = domain.max_steps
+    return result(jax.lax.while_loop(lambda c: (c.t < T) & ~c.done, body, c0))
+
+
+@functools.partial(xla_options.jit, static_argnums=(0, 1))
+def run_batch_reference(domain, cfg, keys, params, knobs) -> EpisodeResult:
+    """vmap of :func:`run_episode`: the readable reference the fast runner must equal."""
+    return jax.vmap(lambda k, p: run_episode(domain, cfg, k, p, knobs))(keys, params)

@@ -1,0 +1,151 @@
+"""One robot step of every lane of the lane engine: choose an action (UCB in the tree,
+the rollout policy outside), simulate it, decide and deduplicate node insertions, add
+virtual visits, and hand the lanes whose simulation ended their tree's next simulation.
+
+Reads the trees, never writes their arrays except ``num_nodes`` and the virtual visits:
+the backups and insertions a step produces come back as a
+:class:`airec_jax.search.lane_state.Pending` for :mod:`airec_jax.search.lane_backup` to apply.
+``eng`` is the :class:`airec_jax.search.lane_search.Engine` (shapes and constants).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from airec_jax.search import relevance, tree as tree_lib
+from airec_jax.search.lane_backup import pending
+from airec_jax.search.lane_state import PATH_FIELDS, Lane, paths_of, where_lanes
+from airec_jax.search.search_core import d1_update, rollout_step, simulate_step, step_keys
+from airec_jax.search.tree import EMPTY
+
+
+def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
+    """Choose the lane's action (UCB from its node's rows in the tree, or the rollout
+    policy) and simulate it. Returns (action, next state, obs, reward, terminal)."""
+    s, depth = lane.state, lane.depth
+    k_a, k_env = step_keys(lane.k_sim, depth)
+    legal = domain.legal_actions(s, params)
+    a_tree = tree_lib.ucb_rows(k_a, n, value, nv, legal, knobs["exploration"], vn, vnv)
+    a_roll = relevance.rollout_action(domain, cfg, k_a, s, params)
+    a = jnp.where(lane.in_tree, a_tree, a_roll)
+    s2, z, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
+    return a, s2, z, r, term
+
+
+def _update(domain, D, g, lane: Lane, a, s2, z, r, term, nxt, created):
+    """The lane after its step; ``nxt`` is the child it descends into (EMPTY: rollout)."""
+    depth, node, t = lane.depth, lane.node, lane.in_tree
+    new_depth = depth + 1
+    lane2 = lane.replace(
+        state=s2, depth=new_depth, term=term,
+        node=jnp.where(t, nxt, node),
+        in_tree=t & (nxt != EMPTY),
+        tree_len=lane.tree_len + t.astype(jnp.int32),
+        acc=jnp.where(t, lane.acc + g[depth] * r, lane.acc),
+        ret=jnp.where(t, lane.ret, lane.ret + lane.disc * r),
+        disc=jnp.where(t, lane.disc, lane.disc * domain.discount),
+        create=lane.create | created,
+        **d1_update(lane, t & (depth == 0), nxt, term, a, z, s2),
+    )
+    return lane2, term | (new_depth >= D)
+
+
+def _children(eng, ts, lanes, running, n, a, z, term):
+    """The child each lane descends into (EMPTY: it rolls out), with node insertion
+    deduplicated, plus the virtual visits of the lanes in the tree. Returns
+    (ts, nxt, won, (slot, key, node) of the insertions)."""
+    B, W, tid, t = eng.B, eng.W, eng.tree_of, ts.trees
+    A, O = eng.domain.num_actions, eng.domain.num_obs
+    node = lanes.node
+    intree = running & lanes.in_tree
+    ekey = tree_lib.edge_key(node, a, z, A, O)
+    child, slot = jax.vmap(tree_lib.lookup_at, in_axes=(None, None, 0, 0))(
+        t.hash_keys, t.hash_vals, tid, ekey)
+    n_a = jnp.take_along_axis(n, a[:, None], axis=1)[:, 0]
+    want = intree & (child == EMPTY) & (n_a >= eng.cfg.expand_after) & ~term & ~lanes.create
+    if W > 1:
+        # One insertion per tree and iteration: the first wanting lane; lanes that
+        # reached the same key share its node, the others roll out.
+        wb = want.reshape(B, W)
+        first = jnp.argmax(wb, axis=1)
+        win = want & (jnp.arange(eng.LW) % W == first[tid])
+        same = want & ~win & (ekey == ekey[tid * W + first[tid]]) & wb.any(1)[tid]
+    else:
+        win, same = want, jnp.zeros_like(want)
+    new_id = t.num_nodes[tid]
+    nxt = jnp.where(child != EMPTY, child, jnp.where(win | same, new_id, EMPTY))
+    insert = (jnp.where(win, slot, eng.H), ekey, new_id)     # applied by lane_backup.apply
+    t = t.replace(num_nodes=t.num_nodes + jnp.zeros((B,), jnp.int32).at[tid].add(
+        win.astype(jnp.int32)))
+    ts = ts.replace(trees=t)
+    if W > 1:
+        vrow = jnp.where(intree, node, eng.capacity)
+        ts = ts.replace(vl_node=ts.vl_node.at[tid, vrow].add(1, mode="drop"),
+                        vl_child=ts.vl_child.at[tid, vrow, a].add(1, mode="drop"))
+    return ts, nxt, win, insert
+
+
+def _next_sims(eng, ts, ends, current):
+    """Lanes that ended take their tree's next simulation indices, in lane order (N:
+    parked); the others keep ``current``. Returns (ts, sim)."""
+    B, W, N = eng.B, eng.W, eng.N
+    if W > 1:
+        eb = ends.reshape(B, W).astype(jnp.int32)
+        rank = (jnp.cumsum(eb, axis=1) - eb).reshape(eng.LW)
+        nxt_sim = ts.next_sim[eng.tree_of] + rank
+        ts = ts.replace(next_sim=ts.next_sim + eb.sum(1))
+    else:
+        nxt_sim = ts.next_sim
+        ts = ts.replace(next_sim=ts.next_sim + ends.astype(jnp.int32))
+    return ts, jnp.where(ends, jnp.minimum(nxt_sim, N), current)
+
+
+def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
+    """Advance every running lane by one robot step; lanes whose simulation ended
+    record their depth-1 outputs and start their tree's next one (or park).
+    params: per lane. Returns (ts, lanes, d1, pend); pend must be applied before the
+    tree is read again."""
+    tid, t, D = eng.tree_of, ts.trees, eng.D
+    running = lanes.sim < eng.N
+    node = lanes.node
+    n, value, nv = t.child_visits[tid, node], t.child_value[tid, node], t.node_visits[tid, node]
+    vn = ts.vl_child[tid, node] if eng.W > 1 else None
+    vnv = ts.vl_node[tid, node] if eng.W > 1 else None
+    a, s2, z, r, term = jax.vmap(
+        lambda p, l, *rows: _act(eng.domain, eng.cfg, eng.knobs, p, l, *rows),
+        in_axes=(0, 0, 0, 0, 0, None if vn is None else 0, None if vnv is None else 0))(
+            params, lanes, n, value, nv, vn, vnv)
+    ts, nxt, win, insert = _children(eng, ts, lanes, running, n, a, z, term)
+
+    lanes2, ends = jax.vmap(lambda l, *x: _update(eng.domain, D, eng.g, l, *x))(
+        lanes, a, s2, z, r, term, nxt, win)
+    ends = running & ends
+    lanes2 = where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
+    lanes2, ends = burst(eng, lanes2, ends, running, params)
+    # Tree steps append to the path: one scatter per array, not a [lanes, D] select.
+    d = jnp.where(running & lanes.in_tree, lanes.depth, D)
+    put = lambda arr, v: arr.at[jnp.arange(eng.LW), d].set(v, mode="drop")
+    lanes2 = lanes2.replace(
+        path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
+        path_prefix=put(lanes.path_prefix, lanes.acc),
+        path_reward=put(lanes.path_reward, r) if eng.cfg.use_ire else lanes.path_reward)
+    pend = pending(eng, lanes2, ends, *insert)
+    d1 = d1.write((tid, jnp.where(ends, lanes2.sim, eng.N_cap)), lanes2)   # N_cap: dropped
+
+    ts, sim = _next_sims(eng, ts, ends, lanes2.sim)
+    new = eng.start(keys, belief, count, sim, paths=paths_of(lanes2))
+    return ts, where_lanes(ends, new, lanes2, skip=PATH_FIELDS), d1, pend
+
+
+def burst(eng, lanes, ends, running, params):
+    """``cfg.burst(domain) - 1`` further rollout steps of every running lane that is
+    outside the tree and not yet at the end of its simulation. Returns (lanes, ends)."""
+    for _ in range(eng.cfg.burst(eng.domain) - 1):
+        roll = running & ~ends & ~lanes.in_tree
+        s2, depth, term, ret, disc = jax.vmap(
+            lambda p, l: rollout_step(eng.domain, eng.cfg, eng.knobs, p, l.k_sim, l.state,
+                                      l.depth, l.ret, l.disc))(params, lanes)
+        stepped = lanes.replace(state=s2, depth=depth, term=term, ret=ret, disc=disc)
+        lanes = where_lanes(roll, stepped, lanes, skip=PATH_FIELDS)
+        ends = ends | (roll & (term | (depth >= eng.D)))
+    return lanes, ends

@@ -1,0 +1,192 @@
+"""scripts/peer_cpp.py and airec_jax/bench/peer_cpp.py without the authors' C++ source.
+
+A tiny stand-in folder with the rageplan file names and the two patch anchors covers input
+checks, patching, the cached build and build failures; the C++ planner's stdout format
+covers the result parsing.
+"""
+import math
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from airec_jax.bench import peer_cpp as pc
+
+SCRIPT = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                      "scripts", "peer_cpp.py")
+HAVE_GXX = shutil.which(os.environ.get("CXX", "g++")) is not None
+
+WORKER_H = """#include <vector>
+struct ASSEMBLY_PARAMS { std::vector<bool> needsGlue;
+    void ASSEMBLY_INCORAP(){
+    }
+};
+"""
+ROBOT_CPP = """#include <vector>
+struct S { int NumTypes; std::vector<int> po_truck; };
+void create(S* state, int NumTypes) {
+    state->NumTypes = NumTypes;
+}
+"""
+MAIN_CPP = """#include "assembly_worker.h"
+int main() { ASSEMBLY_PARAMS p; p.ASSEMBLY_INCORAP(); return p.needsGlue.size() == 2 ? 0 : 1; }
+"""
+
+
+def fake_rageplan(root, main=MAIN_CPP):
+    os.makedirs(root, exist_ok=True)
+    for f in pc.REQUIRED_FILES:
+        with open(os.path.join(root, f), "w") as fh:
+            fh.write({"assembly_worker.h": WORKER_H, "assembly_robot.cpp": ROBOT_CPP,
+                      "main.cpp": main}.get(f, "// stand-in\n"))
+    return root
+
+
+def run_script(*args):
+    return subprocess.run([sys.executable, SCRIPT, *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def assert_one_line_error(res, *words):
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("peer_cpp: error:"), res.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_validate_source(tmp_path):
+    with pytest.raises(pc.PeerError, match="does not exist"):
+        pc.validate_source(str(tmp_path / "nope"))
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(pc.PeerError, match="not a folder"):
+        pc.validate_source(str(tmp_path / "file"))
+    repo = tmp_path / "repo"
+    fake_rageplan(str(repo / "src" / "rageplan"))
+    with pytest.raises(pc.PeerError, match="not the rageplan folder.*did you mean .*src/rageplan"):
+        pc.validate_source(str(repo))
+    assert pc.validate_source(str(repo / "src" / "rageplan")) == str(repo / "src" / "rageplan")
+
+
+def test_cells_and_sims():
+    cells = pc.parse_cells(",".join(pc.DEFAULT_CELLS))
+    assert [(c.domain, c.planner, c.sims, c.setting) for c in cells] == [
+        ("maintenance", "pomcp", 1024, "medium"), ("maintenance", "rage", 1024, "medium"),
+        ("assembly", "pomcp", 8192, "default"), ("assembly", "rage", 8192, "default")]
+    assert [c.sims for c in pc.parse_cells("assembly-pgs,maintenance-pomcp", 256, "high")] == [256, 256]
+    assert pc.check_sims(1024) == 10
+    for bad in (0, 3, 1000):
+        with pytest.raises(pc.PeerError, match="power of two"):
+            pc.check_sims(bad)
+    with pytest.raises(pc.PeerError, match="unknown cell 'tiger-pomcp'"):
+        pc.parse_cells("tiger-pomcp")
+    with pytest.raises(pc.PeerError, match="--setting"):
+        pc.parse_cells("maintenance-pomcp", setting="hard")
+    with pytest.raises(pc.PeerError, match="empty"):
+        pc.parse_cells(" , ")
+
+
+def test_cpp_configuration():
+    m = pc.Cell("maintenance", "rage", 1024, "low")
+    args = pc.cpp_args(m, 7, "p.prob", "o.txt")
+    opt = dict(zip(args[::2], args[1::2]))
+    assert opt["--problem"] == "incorap_mini" and opt["--minDoubles"] == opt["--maxDoubles"] == "10"
+    assert (opt["--rolloutKnowledge"], opt["--fTable"]) == ("3", "1")
+    assert opt["--runs"] == "7" and opt["--numSteps"] == "100"
+    assert int(opt["--timeout"]) >= 10 ** 6
+    assert "expertise 0.5" in pc.problem_file(m)[1]
+    a = pc.Cell("assembly", "pomcp", 8192, "default")
+    opt = dict(zip(*[iter(pc.cpp_args(a, 1, "p", "o"))] * 2))
+    assert (opt["--problem"], opt["--minDoubles"], opt["--rolloutKnowledge"], opt["--fTable"]) == (
+        "assembly", "13", "1", "0")
+    cmd = pc.ours_command(a, 4, 3, "x.json", 1, "py")
+    assert cmd[:3] == ["taskset", "-c", "1"]
+    assert cmd[cmd.index("--setting") + 1] == "default" and cmd[cmd.index("--seed") + 1] == "3"
+
+
+def test_patches(tmp_path):
+    src = fake_rageplan(str(tmp_path / "rp"))
+    assert pc.apply_patches(src) == ["glue", "q27"]
+    assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
+    assert "state->po_truck.clear();" in open(os.path.join(src, "assembly_robot.cpp")).read()
+    src2 = fake_rageplan(str(tmp_path / "rp2"))
+    with open(os.path.join(src2, "assembly_robot.cpp"), "w") as fh:
+        fh.write("// rewritten upstream\n")
+    with pytest.raises(pc.PeerError, match="patch q27: expected text .* not found in assembly_robot.cpp"):
+        pc.apply_patches(src2)
+    with open(os.path.join(src2, "assembly_worker.h"), "w") as fh:
+        fh.write(WORKER_H + WORKER_H)
+    with pytest.raises(pc.PeerError, match="patch glue: .* found 2 times"):
+        pc.apply_patches(src2)
+
+
+CPP_STDOUT = """Running INCORAP MWE - Expert lvl. 0.750000
+Main runs
+Starting run 1 with 256 simulations... 
+Terminal state reached.
+Discounted return = -37.0862, average = -37.0862
+Undiscounted return = -41, average = -41
+Starting run 2 with 256 simulations... 
+Maximum number of steps reached (100)
+Discounted return = -28.2034, average = -32.6448
+Undiscounted return = -28, average = -34.5
+Starting run 3 with 256 simulations... 
+Terminal state reached.
+Discounted return = -20.9125, average = -28.734
+Undiscounted return = -22, average = -30.3333
+Simulations = 256
+Runs = 3
+Undiscounted return = -30.3333 +- 4.57853
+Discounted return = -28.734 +- 3.81834
+Time = 0.0178323
+"""
+
+
+def test_parse_cpp_output():
+    out = pc.parse_cpp_output(CPP_STDOUT, episodes=3)
+    assert out["episode_returns"] == [-37.0862, -28.2034, -20.9125]
+    assert out["episode_undiscounted_returns"] == [-41, -28, -22]
+    assert out["terminated"] == 2
+    assert math.isclose(out["discounted_return_mean"], -28.734, abs_tol=1e-3)
+    assert math.isclose(out["discounted_return_se"], 3.81834, rel_tol=1e-4)   # population SE
+    assert math.isclose(out["undiscounted_return_se"], 4.57853, rel_tol=1e-4)
+    with pytest.raises(pc.PeerError, match="ran 3 of 100 episodes"):
+        pc.parse_cpp_output(CPP_STDOUT, episodes=100)
+    with pytest.raises(pc.PeerError, match="could not parse"):
+        pc.parse_cpp_output("Segmentation fault\n")
+    with pytest.raises(pc.PeerError, match="Runs = 4"):
+        pc.parse_cpp_output(CPP_STDOUT.replace("Runs = 3", "Runs = 4"))
+    with pytest.raises(pc.PeerError, match="disagrees"):
+        pc.parse_cpp_output(CPP_STDOUT.replace("-28.734 +- 3.81834", "-10 +- 3.8"))
+
+
+def test_script_bad_input(tmp_path):
+    assert_one_line_error(run_script(str(tmp_path / "missing")), "does not exist")
+    repo = tmp_path / "repo"
+    fake_rageplan(str(repo / "src" / "rageplan"))
+    assert_one_line_error(run_script(str(repo)), "not the rageplan folder", "did you mean")
+    src = str(repo / "src" / "rageplan")
+    assert_one_line_error(run_script(src, "--sims", "1000"), "power of two")
+    assert_one_line_error(run_script(src, "--cells", "maintenance-dqn"), "unknown cell")
+    assert_one_line_error(run_script(src, "--episodes", "0"), "positive integer")
+    assert_one_line_error(run_script(src, "--our-core", "4096"), "core 4096 does not exist")
+
+
+@pytest.mark.skipif(not HAVE_GXX, reason="no C++ compiler")
+def test_script_build_cached_and_failure(tmp_path):
+    cache = str(tmp_path / "cache")
+    src = fake_rageplan(str(tmp_path / "rp"))
+    res = run_script(src, "--build-only", "--cache-dir", cache)
+    assert res.returncode == 0, res.stderr
+    assert "built in" in res.stdout and "patches glue, q27" in res.stdout
+    (key,) = os.listdir(cache)
+    exe = os.path.join(cache, key, pc.EXE_NAME)
+    assert subprocess.run([exe]).returncode == 0          # the glue patch took effect
+    assert open(os.path.join(src, "assembly_worker.h")).read() == WORKER_H   # source untouched
+    res = run_script(src, "--build-only", "--cache-dir", cache)
+    assert res.returncode == 0 and "cached build" in res.stdout, res.stderr
+    broken = fake_rageplan(str(tmp_path / "broken"), main="int main( {\n")
+    assert_one_line_error(run_script(broken, "--build-only", "--cache-dir", cache),
+                          "build failed", "build.log")

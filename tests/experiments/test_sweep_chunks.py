@@ -1,0 +1,308 @@
+"""Chunked cells: a cell played in chunks, killed mid-cell and resumed, equals one
+uninterrupted run in every field; schema-1 files are replayed (each episode checked)
+before they are extended; chunk sizes follow the measured time per episode; cell files
+are validated when read.
+
+Tiger cells at 8 sims (the suite's smallest shapes) with chunks of 2 episodes.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
+
+from airec_jax.experiments import sweep
+from airec_jax.experiments.sweep_cells import (EPISODE_ARRAYS, EPISODE_COLUMNS, cell_statistics,
+                                   read_cell_file, validate_record)
+from airec_jax.experiments.sweep_chunks import CHUNK_SECONDS, CellRun, Estimator, floor_pow2
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+EPISODES = 12
+# Two settings of one domain: the default executor plays them as one batch, so this
+# also checks that batched cells chunk the same way.
+TOML = f"""
+seed = 0
+episodes = {EPISODES}
+[[problem]]
+domain = "tests.play.test_batch_cells:TwoEarTiger"
+settings = ["sharp", "dull"]
+planners = ["pomcp"]
+sims = [8]
+"""
+# Fields that say how and when a record was made, not what it holds.
+EXECUTION_KEYS = {"wall_seconds", "compile_seconds", "sims_per_second", "parts",
+                  "finished_at", "command", "git_commit", "lanes_per_device", "devices",
+                  "batch_cells", "batch_episodes", "config_hash", "xla_loops"}
+
+
+def assert_same_cell(merged: dict, fresh: dict):
+    """Every field equal but how and when each part ran."""
+    keys = (set(merged) | set(fresh)) - EXECUTION_KEYS
+    diff = sorted(k for k in keys if merged.get(k) != fresh.get(k))
+    assert not diff, {k: (merged.get(k), fresh.get(k)) for k in diff}
+
+
+def cells(out):
+    d = os.path.join(out, "cells")
+    return {f[:-5]: os.path.join(d, f) for f in os.listdir(d)
+            if f.endswith(".json") and not f.startswith(".")} \
+        if os.path.isdir(d) else {}
+
+
+def episodes_on_disk(out):
+    n = {}
+    for name, path in cells(out).items():
+        try:
+            with open(path) as f:
+                n[name] = json.load(f)["episodes"]
+        except (OSError, ValueError, KeyError):
+            pass
+    return n
+
+
+def load(path):
+    with open(path) as f:
+        return json.load(f)
+
+
+_group = pytest.mark.xdist_group("sweep-chunks")
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory):
+    """The same cells played uninterrupted, in one batch (no chunking)."""
+    tmp = tmp_path_factory.mktemp("fresh")
+    (tmp / "c.toml").write_text(TOML)
+    res = airec_in_process(*sweep_args(tmp / "c.toml", tmp / "out",
+                                       "--chunk-episodes", str(EPISODES)))
+    assert res.returncode == 0, res.stderr
+    return {name: load(path) for name, path in cells(tmp / "out").items()}
+
+
+@_group
+def test_killed_mid_cell_resumes_and_equals_an_uninterrupted_run(fresh, tmp_path):
+    """SIGKILL a chunked sweep once its cells hold some but not all episodes, rerun the
+    same command: it goes on after the last chunk, and every cell equals the
+    uninterrupted run in every field (intention metrics included)."""
+    (tmp_path / "c.toml").write_text(TOML)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "airec_jax.cli",
+           *sweep_args(tmp_path / "c.toml", out, "--chunk-episodes", "2")]
+    log = open(tmp_path / "first.log", "w")
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    deadline = time.time() + 240
+    try:
+        while True:
+            n = episodes_on_disk(out)
+            if n and all(0 < v < EPISODES for v in n.values()) and len(n) == 2:
+                break
+            assert proc.poll() is None, "the sweep ended before it could be killed: " + \
+                (tmp_path / "first.log").read_text()
+            assert time.time() < deadline, "no chunk finished within 240 s"
+            time.sleep(0.002)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+        log.close()
+    at_kill = episodes_on_disk(out)
+    assert all(0 < v < EPISODES and v % 2 == 0 for v in at_kill.values()), at_kill
+    for path in cells(out).values():            # what the kill left is a usable cell
+        rec, problem = read_cell_file(path)
+        assert problem is None and rec["episodes"] == len(rec["episode_returns"])
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    for name, v in at_kill.items():             # resumed after the last chunk
+        assert f"extend {name}: {v} episodes finished, playing {v}..{EPISODES - 1}" \
+            in again.stdout, again.stdout
+    assert again.stdout.count("chunk ") + again.stdout.count("done ") >= 2
+    for name, path in cells(out).items():
+        merged = load(path)
+        assert merged["episodes"] == EPISODES
+        assert_same_cell(merged, fresh[name])
+        assert merged["intentions"] and merged[EPISODE_COLUMNS]
+        assert sum(p["episodes"] for p in merged["parts"]) == EPISODES
+        assert all(p["episodes"] == 2 for p in merged["parts"])
+        assert all(p["batch_cells"] == 2 for p in merged["parts"])    # batched chunks
+
+
+def _as_schema1(rec):
+    """What a cell file looked like before per-episode flags and intention columns."""
+    old = {k: v for k, v in rec.items()
+           if k not in ("episode_terminal", "episode_belief_empty", EPISODE_COLUMNS,
+                        "batch_episodes")}
+    old["schema_version"] = 1
+    return old
+
+
+@_group
+def test_schema1_file_is_replayed_checked_then_extended(fresh, tmp_path):
+    """A schema-1 cell asked for more episodes: its episodes are replayed (the old file
+    stays readable until the replay passes it), then the rest play; the result equals
+    a fresh cell in every field. A replayed episode that differs stops that cell."""
+    name = "tests.play.test_batch_cells:TwoEarTiger-sharp-pomcp-8"
+    cfg = sweep.parse_config({"seed": 0, "episodes": 4, "problem": [
+        {"domain": "tests.play.test_batch_cells:TwoEarTiger", "settings": ["sharp"],
+         "planners": ["pomcp"], "sims": [8]}]})
+    out = str(tmp_path / "out")
+    sweep.run_sweep(sweep.config_cells(cfg), out, config=cfg, progress=False,
+                    log=lambda *a: None)
+    path = cells(out)[name]
+    old = _as_schema1(load(path))
+    with open(path, "w") as f:
+        json.dump(old, f)
+    assert read_cell_file(path)[1] is None               # a schema-1 file still reads
+
+    seen = []                       # the main file's episodes after every round
+
+    class Watch(sweep.BatchedLocalExecutor):
+        def imap(self, todo):
+            for c, s in super().imap(todo):
+                yield c, s
+                seen.append(load(path)["episodes"])
+
+    cfg8 = sweep.cap_config(cfg, episodes=8)
+    lines = []
+    res = sweep.run_sweep(sweep.config_cells(cfg8), out, executor=Watch(), config=cfg8,
+                          progress=False, log=lines.append, chunk_episodes=2)
+    assert any(ln.startswith(f"upgrade {name}: its file of 4 episodes") for ln in lines)
+    assert seen[0] == 4, seen                   # replaying 0..1: the old file stays
+    assert seen[-1] == 8 and not os.path.exists(path + ".replay")
+    rec = load(path)
+    assert rec == res[name] and rec["episodes"] == 8
+    assert rec["episode_returns"][:4] == old["episode_returns"]
+    assert [p["episodes"] for p in rec["parts"]] == [2, 2, 2, 2]
+    # equal to the first 8 episodes of the uninterrupted 12-episode run, every
+    # per-episode list and every statistic
+    f = fresh[name]
+    first8 = {k: f[k][:8] for k in EPISODE_ARRAYS}
+    first8[EPISODE_COLUMNS] = {v: {m: col[:8] for m, col in cols.items()}
+                               for v, cols in f[EPISODE_COLUMNS].items()}
+    first8.update(cell_statistics(first8))
+    assert {k: rec[k] for k in first8} == first8
+
+    # A schema-1 file whose episode 1 was changed (consistently): the replay stops
+    tampered = dict(old)
+    tampered["episode_returns"] = list(old["episode_returns"])
+    tampered["episode_returns"][1] += 1.0
+    from airec_jax.stats import mean_se
+    tampered["discounted_return_mean"], tampered["discounted_return_se"] = \
+        mean_se(tampered["episode_returns"])
+    with open(path, "w") as f:
+        json.dump(tampered, f)
+    before = open(path, "rb").read()
+    lines = []
+    with pytest.raises(sweep.SweepFailed, match=name.replace(".", r"\.")):
+        sweep.run_sweep(sweep.config_cells(cfg8), out, config=cfg8, progress=False,
+                        log=lines.append, chunk_episodes=2)
+    assert open(path, "rb").read() == before        # the old file is untouched
+
+
+def test_chunk_sizes_follow_the_measured_time_per_episode():
+    c = sweep.Cell("maintenance", "medium", "rage", 131072, 100)
+    est = Estimator()
+    # nothing measured: a guess from max_steps and the budget, small chunks
+    s, where = est.seconds(CellRun(c))
+    assert where == "a guess" and s == 100 * 131072 * 2e-5
+    assert est.chunk_episodes([CellRun(c)]) == floor_pow2(CHUNK_SECONDS / s) == 2
+    # a finished cell of the same domain and planner at another budget, scaled by sims
+    est.add({"domain": "maintenance", "planner": "rage", "sims": 8192, "episodes": 20,
+             "wall_seconds": 60.0, "batch_cells": 3, "batch_episodes": 60})
+    s, where = est.seconds(CellRun(c))
+    assert where == "maintenance rage at 8192 sims" and s == pytest.approx(16.0)
+    # three cells in one batch: K * 3 * 16 s <= 600 s, rounded down to a power of two
+    runs = [CellRun(c), CellRun(c), CellRun(c)]
+    assert est.chunk_episodes(runs) == 8 and 8 * 3 * 16 <= CHUNK_SECONDS < 16 * 3 * 16
+    # what this sweep measured wins; an explicit K wins over everything
+    runs[0].measured = 100.0
+    assert est.seconds(runs[0]) == (100.0, "measured")
+    assert est.chunk_episodes(runs) == 4                    # 600 / (100 + 16 + 16)
+    assert est.chunk_episodes(runs, explicit=5) == 5
+    # the ETA: episodes left times seconds per episode
+    r = CellRun(c, have=90, measured=10.0)
+    assert est.remaining([r]) == 100.0 and r.next_chunk(16).episodes == 100
+    assert r.next_chunk(4).first_episode == 90 and r.next_chunk(4).episodes == 94
+    assert [floor_pow2(x) for x in (0.3, 1, 2, 3, 4, 1000)] == [1, 1, 2, 2, 4, 512]
+
+
+def test_a_record_from_its_parts_gives_seconds_per_episode():
+    from airec_jax.experiments.sweep_cells import seconds_per_episode
+    rec = {"episodes": 4, "wall_seconds": 9.0, "batch_cells": 1, "parts": [
+        {"episodes": 2, "wall_seconds": 4.0, "batch_episodes": 4},       # 1 s/episode
+        {"episodes": 2, "wall_seconds": 6.0, "batch_cells": 3}]}         # 1 s/episode
+    assert seconds_per_episode(rec) == 1.0
+    assert seconds_per_episode({"episodes": 2, "wall_seconds": 0.0}) is None
+
+
+def _record(n=3):
+    arrays = {"episode_returns": [1.0, -2.0, 0.5][:n],
+              "episode_undiscounted_returns": [1.0, -2.0, 0.5][:n],
+              "episode_steps": [3, 4, 5][:n], "episode_terminal": [True, False, True][:n],
+              "episode_belief_empty": [False, False, True][:n],
+              EPISODE_COLUMNS: {"side": {"accuracy": [1.0, None, 0.5][:n]}}}
+    return {"episodes": n, **arrays, **cell_statistics(arrays)}
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda r: r.update(discounted_return_mean=999.0), "discounted_return_mean is 999.0"),
+    (lambda r: r.update(episodes=4), "episode_returns has 3 values for 4 episodes"),
+    (lambda r: r.update(episode_returns="1,2,3"), "episode_returns is not a list"),
+    (lambda r: r.pop("episode_returns"), "episode_returns is missing"),
+    (lambda r: r.update(episode_steps=[3, 4, 5.5]), "not an integer"),
+    (lambda r: r.update(episode_terminal=[1, 0, 1]), "not a bool"),
+    (lambda r: r.update(terminal_fraction=1.0), "terminal_fraction is 1.0"),
+    (lambda r: r.update(belief_empty_episodes=0), "belief_empty_episodes is 0"),
+    (lambda r: r["intentions"]["side"].update(accuracy=0.1), "intentions is"),
+    (lambda r: r.update(episodes=True), "not a positive integer"),
+])
+def test_inconsistent_records_are_refused(edit, words):
+    rec = _record()
+    assert validate_record(rec) is None
+    assert rec["terminal_fraction"] == 2 / 3 and rec["belief_empty_episodes"] == 1
+    assert rec["intentions"]["side"]["accuracy"] == 0.75        # None skipped
+    edit(rec)
+    problem = validate_record(rec)
+    assert problem and words in problem, problem
+
+
+def test_a_hand_edited_cell_is_redone_not_summed(fresh, tmp_path):
+    """A cell file whose mean was edited to 999 is 'inconsistent: will redo it' in a dry
+    run and never reaches summary.csv."""
+    (tmp_path / "c.toml").write_text(TOML)
+    out = tmp_path / "out"
+    os.makedirs(out / "cells")
+    for name, rec in fresh.items():
+        rec = dict(rec, discounted_return_mean=999.0)
+        with open(out / "cells" / f"{name}.json", "w") as f:
+            json.dump(rec, f)
+    dry = airec_in_process(*sweep_args(tmp_path / "c.toml", out, "--dry-run"))
+    assert dry.returncode == 0, dry.stderr
+    assert dry.stdout.count("inconsistent (discounted_return_mean is 999.0") == 2
+    assert dry.stdout.count("will redo it") == 2
+    sweep.write_summary_csv(str(out))
+    assert "999" not in (out / "summary.csv").read_text()
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "x"])
+def test_chunk_episodes_must_be_positive(value, tmp_path):
+    (tmp_path / "c.toml").write_text(TOML)
+    res = airec_in_process(*sweep_args(tmp_path / "c.toml", tmp_path / "out",
+                                       "--chunk-episodes", value))
+    assert_one_line_cli_error(res, ["chunk-episodes"], prefix="airec sweep: error:")
+    assert not os.path.exists(tmp_path / "out")
+
+
+def test_chunk_episodes_in_a_config(tmp_path):
+    raw = {"chunk_episodes": 0, "problem": [{"domain": "tiger", "planners": ["pomcp"],
+                                             "sims": [8]}]}
+    with pytest.raises(sweep.ConfigError, match="chunk_episodes must be a positive"):
+        sweep.parse_config(raw, "t")
+    cfg = sweep.parse_config(dict(raw, chunk_episodes=3), "t")
+    assert cfg["chunk_episodes"] == 3
+    # how a cell is cut changes no number: not part of the config hash
+    assert sweep.config_hash(cfg) == sweep.config_hash(dict(cfg, chunk_episodes=7))
+
