@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax.domain import Domain, coin, noisy_fields, randint_from
+from airec_jax.model.domain import Domain, coin, noisy_fields, randint_from
 
 # Worker activity and outcome.
 NONE, WAIT, ASSEMBLE, GLUE = 0, 1, 2, 3
@@ -443,7 +443,7 @@ class Assembly(Domain):
         flags = jnp.asarray(feature_on)[2:2 + n].astype(jnp.int32)
         return state.at[self.active0:self.active0 + n].set(flags)
 
-    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    # ---- intention readout (airec_jax/model/intentions.py) ----------------------------------
     # "glue truck i": the glue type truck i needs (hidden until inspected or glued).
     # "container": the container of the worker's next part while it is empty, i.e. the
     # restock the worker needs before it can go on (the worker is deterministic, so the

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from airec_jax.domain import Domain, coin, noisy_fields
+from airec_jax.model.domain import Domain, coin, noisy_fields
 
 # Worker activity, pose, outcome.
 NONE, INSPECT, SCREW, REPLACE, DONE = 0, 1, 2, 3, 4
@@ -344,7 +344,7 @@ class Maintenance(Domain):
     def apply_features(self, state, feature_on):
         return state.at[ACTIVE0:ACTIVE0 + NUM_TOOLS].set(feature_on.astype(jnp.int32))
 
-    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    # ---- intention readout (airec_jax/model/intentions.py) ----------------------------------
     # "faulty": which elements are not OK now, (1 - ok0) + 2 (1 - ok1) (a repair moves it
     # towards "neither"). "tool": the tool the worker's current activity requires while it
     # is absent (what the worker lacks right now; the tick that enters such an activity is

@@ -19,7 +19,7 @@ import operator
 import jax
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain, coin, randint_from
+from airec_jax.model.domain import Domain, coin, randint_from
 
 NORTH, SOUTH, EAST, WEST, SAMPLE, CHECK0 = 0, 1, 2, 3, 4, 5
 OBS_NONE, OBS_GOOD, OBS_BAD = 0, 1, 2

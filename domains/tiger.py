@@ -12,7 +12,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from airec_jax.domain import Domain, coin, randint_from
+from airec_jax.model.domain import Domain, coin, randint_from
 
 LEFT, RIGHT = 0, 1
 LISTEN, OPEN_LEFT, OPEN_RIGHT = 0, 1, 2
@@ -67,7 +67,7 @@ class Tiger(Domain):
     def worker_activity(self, state):
         return jnp.int32(-1)
 
-    # ---- intention readout (airec_jax/intentions.py) ----------------------------------
+    # ---- intention readout (airec_jax/model/intentions.py) ----------------------------------
     intention_variables = (("tiger", ("left", "right")),)
 
     def intentions(self, state):
