@@ -245,11 +245,16 @@ def render(trace_episode: dict, domain_name: str, out_base: str,
         ax.grid(axis="x", color="0.9", lw=0.5)
         ax.set_axisbelow(True)
     axes[-1].set_xlim(-0.5, n - 0.5)
+    from matplotlib.ticker import FixedLocator       # steps are whole: integer ticks
+    axes[-1].xaxis.set_major_locator(FixedLocator(range(0, n, max(1, -(-n // 20)))))
     axes[-1].set_xlabel("robot step")
     fig.legend(handles=_marker_legend(bool(block), bool(onsets), reinv is not None),
                loc="lower right", ncol=3, fontsize=7, frameon=False,
                bbox_to_anchor=(1 - 0.25 / width, 0.0))
-    fig.suptitle(_title(ep, domain_name, run_info), fontsize=10, x=0.01, ha="left")
+    import textwrap                     # a narrow figure (a short episode) wraps it
+    fig.suptitle("\n".join(textwrap.wrap(_title(ep, domain_name, run_info),
+                                         max(40, int(width * 10.5)))),
+                 fontsize=10, x=0.01, ha="left")
     # Margins in inches (tight_layout would draw the figure a second time).
     fig.subplots_adjust(left=1.75 / width, right=1 - 0.25 / width, bottom=1.05 / height,
                         top=1 - 0.5 / height, hspace=0.45 * len(panels) / max(height - 1.7, 1))
@@ -299,7 +304,8 @@ def _finite(x):
 
 def _title(ep, domain_name, run_info):
     info = run_info or {}
-    parts = [str(domain_name)]
+    # a user's domain "package.module:ClassName" is named by its class
+    parts = [str(domain_name).rsplit(":", 1)[-1]]
     for k in ("setting", "planner"):
         if info.get(k):
             parts.append(str(info[k]))
