@@ -334,7 +334,10 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
             with _session(executor):
                 while any(r.live for r in runs):
                     chunks = []
-                    for g in groups:
+                    # The least advanced groups first (stable: cheap cells first among
+                    # equals), so sweeps stopped and resumed again and again still
+                    # advance every group alike.
+                    for g in sorted(groups, key=_progress):
                         live = [r for r in g if r.live]
                         if live:
                             k = est.chunk_episodes(live, chunk_episodes)
@@ -389,6 +392,11 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
         raise SweepFailed(failed)
     log(f"finished {len(cells)} cell(s); summary in {os.path.join(out, 'summary.csv')}")
     return results
+
+
+def _progress(group) -> float:
+    """The share of episodes finished by the least advanced live cell of a group."""
+    return min((r.have / r.cell.episodes for r in group if r.live), default=1.0)
 
 
 def _finish_chunk(out, run, chunk, summary, chash, command):

@@ -229,6 +229,29 @@ def test_chunk_sizes_follow_the_measured_time_per_episode():
     assert [floor_pow2(x) for x in (0.3, 1, 2, 3, 4, 1000)] == [1, 1, 2, 2, 4, 512]
 
 
+def test_rounds_play_the_least_advanced_cells_first(tmp_path):
+    """Every round gives each unfinished cell a chunk, the least advanced first, so a
+    sweep stopped and resumed again and again (each session restarting a round) still
+    advances its cells alike instead of always starting with the cheapest."""
+    from tests.experiments.test_sweep import fake_summary
+    cheap, dear = (sweep.Cell("tiger", "default", "pomcp", s, 4) for s in (8, 16))
+    out = str(tmp_path)
+    half = sweep.Cell("tiger", "default", "pomcp", 8, 2)     # the cheap cell: 2 of 4 done
+    os.makedirs(os.path.join(out, "cells"))
+    with open(sweep.cell_path(out, cheap), "w") as f:
+        json.dump(dict(fake_summary(half), finished_at="t", cell=half.identity(),
+                       cell_name=half.name, cell_hash=half.hash), f)
+    order = []
+
+    def executor(c):
+        order.append((c.sims, c.first_episode))
+        return fake_summary(c)
+    sweep.run_sweep([cheap, dear], out, executor=executor, progress=False,
+                    log=lambda *a: None, chunk_episodes=1)
+    # round 1: 16 sims (0/4) before 8 sims (2/4); then 1/4 before 3/4; then 16 alone
+    assert order == [(16, 0), (8, 2), (16, 1), (8, 3), (16, 2), (16, 3)]
+
+
 def test_a_record_from_its_parts_gives_seconds_per_episode():
     from airec_jax.experiments.sweep_cells import seconds_per_episode
     rec = {"episodes": 4, "wall_seconds": 9.0, "batch_cells": 1, "parts": [
