@@ -94,3 +94,28 @@ def airec_in_process(*args):
                 err.write(f"{e.code}\n")
                 code = 1
     return subprocess.CompletedProcess(["airec", *args], code, out.getvalue(), err.getvalue())
+
+
+def kill_sweep_when(cmd, cwd, log_path, ready, what, timeout=240.0, poll=0.01):
+    """Start ``cmd`` (a sweep) with its output in ``log_path``, SIGKILL it as soon as
+    ``ready()`` is true, and return its exit code (-SIGKILL). Fails the test if the
+    sweep ends first or ``ready`` stays false for ``timeout`` seconds (``what`` says
+    what was awaited)."""
+    import os
+    import signal
+    import subprocess
+    import time
+    log = open(log_path, "w")
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT)
+    deadline = time.time() + timeout
+    try:
+        while not ready():
+            assert proc.poll() is None, "the sweep ended before it could be killed: " + \
+                open(log_path).read()
+            assert time.time() < deadline, f"{what} within {timeout:.0f} s"
+            time.sleep(poll)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+        log.close()
+    return proc.returncode

@@ -9,11 +9,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
-from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
+from tests.helpers import (airec_in_process, assert_one_line_cli_error, kill_sweep_when,
+                           sweep_args)
 
 from airec_jax.experiments import presets, sweep
 from airec_jax.config import ConfigError
@@ -71,21 +71,10 @@ def killed_and_resumed(tmp_path_factory):
     config = tmp / "tiger.toml"
     config.write_text(TIGER_TOML)
     out = tmp / "out"
-    log = open(tmp / "first.log", "w")
-    proc = subprocess.Popen(sweep_cmd(config, out), cwd=REPO, stdout=log,
-                            stderr=subprocess.STDOUT)
-    deadline = time.time() + 240
-    try:
-        while len(cell_files(out)) < 2:
-            assert proc.poll() is None, "the sweep ended before it could be killed: " + \
-                (tmp / "first.log").read_text()
-            assert time.time() < deadline, "no two cells finished within 240 s"
-            time.sleep(0.02)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
-        log.close()
-    assert proc.returncode == -signal.SIGKILL
+    code = kill_sweep_when(sweep_cmd(config, out), REPO, tmp / "first.log",
+                           lambda: len(cell_files(out)) >= 2, "no two cells finished",
+                           poll=0.02)
+    assert code == -signal.SIGKILL
     before = snapshot(out)
     assert 2 <= len(before) < len(TIGER_SIMS), \
         f"killed too late to test resuming: {sorted(before)}"

@@ -10,11 +10,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
-from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
+from tests.helpers import (airec_in_process, assert_one_line_cli_error, kill_sweep_when,
+                           sweep_args)
 
 from airec_jax.experiments import sweep
 from airec_jax.experiments.sweep_cells import (EPISODE_ARRAYS, EPISODE_COLUMNS, cell_statistics,
@@ -93,22 +93,12 @@ def test_killed_mid_cell_resumes_and_equals_an_uninterrupted_run(fresh, tmp_path
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "airec_jax.cli",
            *sweep_args(tmp_path / "c.toml", out, "--chunk-episodes", "2")]
-    log = open(tmp_path / "first.log", "w")
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
-    deadline = time.time() + 240
-    try:
-        while True:
-            n = episodes_on_disk(out)
-            if n and all(0 < v < EPISODES for v in n.values()) and len(n) == 2:
-                break
-            assert proc.poll() is None, "the sweep ended before it could be killed: " + \
-                (tmp_path / "first.log").read_text()
-            assert time.time() < deadline, "no chunk finished within 240 s"
-            time.sleep(0.002)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait()
-        log.close()
+    def some_but_not_all():
+        n = episodes_on_disk(out)
+        return len(n) == 2 and all(0 < v < EPISODES for v in n.values())
+    code = kill_sweep_when(cmd, REPO, tmp_path / "first.log", some_but_not_all,
+                           "no chunk finished", poll=0.002)
+    assert code == -signal.SIGKILL
     at_kill = episodes_on_disk(out)
     assert all(0 < v < EPISODES and v % 2 == 0 for v in at_kill.values()), at_kill
     for path in cells(out).values():            # what the kill left is a usable cell
