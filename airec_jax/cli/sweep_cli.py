@@ -153,7 +153,8 @@ def cmd_sweep(args):
     from airec_jax.experiments import sweep
     if args.compile_only:
         return _compile_only(cells, batched=getattr(args, "executor", "local") == "local"
-                             and not getattr(args, "no_batch_cells", False))
+                             and not getattr(args, "no_batch_cells", False),
+                             chunk_episodes=config.get("chunk_episodes"))
     if args.dry_run:
         conflicts = []
         for c in cells:
@@ -184,11 +185,14 @@ def cmd_sweep(args):
     return 0
 
 
-def _compile_only(cells, batched=True):
+def _compile_only(cells, batched=True, chunk_episodes=None):
     """Compile each distinct executable the sweep would run, one thread per core (XLA
     compiles without the GIL), and report one line per cell in run order, then the
-    totals. ``batched``: the cells' batches as the default executor groups them (from an
-    empty folder: every cell's episodes), else one batch per cell."""
+    totals. ``batched``: the cells' batches as the default executor groups them, else one
+    batch per cell. Each batch is the sweep's first round from an empty folder: one chunk
+    of each cell (``chunk_episodes``, else sized as the sweep sizes it before anything
+    is measured; :mod:`airec_jax.experiments.sweep_chunks`). A long cell's later chunks
+    can differ once its time per episode is measured, and its last chunk is what is left."""
     import time
     from concurrent.futures import ThreadPoolExecutor
 
@@ -199,9 +203,12 @@ def _compile_only(cells, batched=True):
     cells = order_cells(cells)          # cmd_sweep has turned the compilation cache on
     t_all = time.perf_counter()
     groups = batch_groups(cells) if batched else [[c] for c in cells]
-    runs = []                           # (group, run kwargs of its whole batch)
+    from airec_jax.experiments.sweep_chunks import CellRun, Estimator
+    est = Estimator()
+    runs = []                           # (group, run kwargs of its first batch)
     for g in groups:
-        kw = dict(g[0].run_kwargs(), episodes=sum(c.run_kwargs()["episodes"] for c in g))
+        k = est.chunk_episodes([CellRun(c) for c in g], chunk_episodes)
+        kw = dict(g[0].run_kwargs(), episodes=sum(min(k, c.episodes) for c in g))
         kw.pop("first_episode", None)
         runs.append((g, kw))
     try:

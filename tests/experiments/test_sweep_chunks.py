@@ -319,3 +319,18 @@ def test_chunk_episodes_in_a_config(tmp_path):
     # how a cell is cut changes no number: not part of the config hash
     assert sweep.config_hash(cfg) == sweep.config_hash(dict(cfg, chunk_episodes=7))
 
+
+
+def test_compile_only_compiles_the_first_chunks_shape(tmp_path, monkeypatch):
+    """--compile-only compiles what the sweep plays first: one chunk of each cell of a
+    batch (here 2 settings x 2 episodes), not the whole cells."""
+    from airec_jax.play import runner
+    seen = []
+    monkeypatch.setattr(runner, "compile_cell",
+                        lambda **kw: seen.append(kw) or {"seconds": 0.0, "reused": False})
+    (tmp_path / "c.toml").write_text(TOML)
+    res = airec_in_process(*sweep_args(tmp_path / "c.toml", tmp_path / "out",
+                                       "--compile-only", "--chunk-episodes", "2"))
+    assert res.returncode == 0, res.stderr
+    assert [kw["episodes"] for kw in seen] == [4]
+    assert "1 executable(s) for 2 cell(s) in 1 batch(es)" in res.stdout
