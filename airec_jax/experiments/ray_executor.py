@@ -249,6 +249,8 @@ class RayExecutor:
         refs = {}
         with self._interrupts():
             yield from self._run(ray, cells, refs, opened)
+            if self._stop:      # a stop that came while the last result was written
+                raise KeyboardInterrupt
 
     def _run(self, ray, cells, refs, opened):
         try:

@@ -346,46 +346,57 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                         f"next {chunks[0].name}", refresh=True)
                     stream = executor.imap(chunks) if hasattr(executor, "imap") \
                         else _sequential(executor, chunks)
-                    for chunk, summary in stream:
-                        r = by_name[chunk.name]
-                        n = chunk.episodes - chunk.first_episode
-                        if isinstance(summary, BaseException):
-                            r.failed = True
-                            failed.append(r.name)
-                            bar.write(f"FAILED {r.name}: {type(summary).__name__}: "
-                                      f"{summary}")
-                            continue
-                        rec = _finish_chunk(out, r, chunk, summary, chash, command)
-                        if rec is None:
-                            failed.append(r.name)
-                            bar.write(f"FAILED {r.name}: a replayed episode differs "
-                                      f"from its schema-1 file ({r.problem}); both "
-                                      f"{os.path.basename(cell_path(out, r.cell))} and "
-                                      f"the replay so far ("
-                                      f"{os.path.basename(replay_path(out, r.cell))}) "
-                                      f"are kept")
-                            continue
-                        est.add(rec)
-                        played += n
-                        bar.update(n)
-                        if r.check is not None and r.have >= int(r.check["episodes"]):
-                            bar.write(f"upgraded {r.name}: episodes "
-                                      f"0..{int(r.check['episodes']) - 1} replayed, equal "
-                                      f"to its schema-1 file")
-                            r.check = None
-                        what = "done" if r.left == 0 else "chunk"
-                        bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
-                                  f"discounted return "
-                                  f"{rec['discounted_return_mean']:.3f} +- "
-                                  f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
-                                  f"{summary['wall_seconds']:.1f} s run, "
-                                  f"{summary['compile_seconds']:.1f} s compile; ETA "
-                                  f"{_fmt_seconds(est.remaining(runs))})")
-                        if r.left == 0:
-                            results[r.name] = rec
-                        bar.set_postfix_str(
-                            f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
-                            f"ETA {_fmt_seconds(est.remaining(runs))}", refresh=False)
+                    # closed even when a write fails mid-round: the executor's own
+                    # cleanup (Ray cancels its tasks, restores its signal handlers)
+                    with contextlib.closing(stream) if hasattr(stream, "close") \
+                            else contextlib.nullcontext():
+                        for chunk, summary in stream:
+                            r = by_name[chunk.name]
+                            n = chunk.episodes - chunk.first_episode
+                            if isinstance(summary, BaseException):
+                                r.failed = True
+                                failed.append(r.name)
+                                bar.write(f"FAILED {r.name}: {type(summary).__name__}: "
+                                          f"{summary}")
+                                continue
+                            try:
+                                rec = _finish_chunk(out, r, chunk, summary, chash,
+                                                    command)
+                            except ValueError as e:     # parts that cannot be merged
+                                r.failed = True
+                                failed.append(r.name)
+                                bar.write(f"FAILED {r.name}: {e}; its file is kept")
+                                continue
+                            if rec is None:
+                                failed.append(r.name)
+                                bar.write(f"FAILED {r.name}: a replayed episode differs "
+                                          f"from its schema-1 file ({r.problem}); both "
+                                          f"{os.path.basename(cell_path(out, r.cell))} and "
+                                          f"the replay so far ("
+                                          f"{os.path.basename(replay_path(out, r.cell))}) "
+                                          f"are kept")
+                                continue
+                            est.add(rec)
+                            played += n
+                            bar.update(n)
+                            if r.check is not None and r.have >= int(r.check["episodes"]):
+                                bar.write(f"upgraded {r.name}: episodes "
+                                          f"0..{int(r.check['episodes']) - 1} replayed, equal "
+                                          f"to its schema-1 file")
+                                r.check = None
+                            what = "done" if r.left == 0 else "chunk"
+                            bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
+                                      f"discounted return "
+                                      f"{rec['discounted_return_mean']:.3f} +- "
+                                      f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
+                                      f"{summary['wall_seconds']:.1f} s run, "
+                                      f"{summary['compile_seconds']:.1f} s compile; ETA "
+                                      f"{_fmt_seconds(est.remaining(runs))})")
+                            if r.left == 0:
+                                results[r.name] = rec
+                            bar.set_postfix_str(
+                                f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
+                                f"ETA {_fmt_seconds(est.remaining(runs))}", refresh=False)
         finally:
             bar.close()
     if failed:

@@ -196,7 +196,12 @@ def validate_record(rec: dict) -> Optional[str]:
                     x is None or _is_number(x) for x in v) for v in c.values())
                 for c in cols.values()):
             return f"{EPISODE_COLUMNS} is not {{variable: {{metric: [{n} numbers]}}}}"
-        want = cell_statistics(rec)
+        if any(("needs" in c) != ("recognised" in c) for c in cols.values()):
+            return f"{EPISODE_COLUMNS} has needs without recognised, or the reverse"
+        try:
+            want = cell_statistics(rec)
+        except (KeyError, TypeError, ValueError) as e:
+            return f"its per-episode data cannot be summarised ({type(e).__name__}: {e})"
     else:
         import numpy as np
         d_mean, d_se = mean_se(rec["episode_returns"])
@@ -205,7 +210,8 @@ def validate_record(rec: dict) -> Optional[str]:
                 "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
                 "mean_steps": float(np.mean(rec["episode_steps"]))}
     for k, v in want.items():
-        if rec.get(k) != v:
+        # compared as JSON text: NaN (a non-finite return) equals NaN, as written
+        if json.dumps(rec.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
             return f"{k} is {json.dumps(rec.get(k))[:40]}, its episodes give " \
                    f"{json.dumps(v)[:40]}"
     return None

@@ -271,6 +271,8 @@ def _record(n=3):
     (lambda r: r.update(belief_empty_episodes=0), "belief_empty_episodes is 0"),
     (lambda r: r["intentions"]["side"].update(accuracy=0.1), "intentions is"),
     (lambda r: r.update(episodes=True), "not a positive integer"),
+    (lambda r: r[EPISODE_COLUMNS]["side"].update(needs=[0, 1, 0]),
+     "needs without recognised"),
 ])
 def test_inconsistent_records_are_refused(edit, words):
     rec = _record()
@@ -280,6 +282,16 @@ def test_inconsistent_records_are_refused(edit, words):
     edit(rec)
     problem = validate_record(rec)
     assert problem and words in problem, problem
+
+
+def test_a_cell_with_non_finite_returns_reads_as_written():
+    """A domain's -inf penalty or a NaN reward gives NaN statistics: the file the sweep
+    writes must read back (NaN equals NaN as JSON), not be redone on every run."""
+    rec = _record()
+    rec["episode_returns"] = [1.0, float("-inf"), float("nan")]
+    rec.update(cell_statistics(rec))
+    back = json.loads(json.dumps(rec))
+    assert validate_record(back) is None
 
 
 def test_a_hand_edited_cell_is_redone_not_summed(fresh, tmp_path):
