@@ -304,11 +304,16 @@ def merge_parts(rec: dict, summary: dict) -> dict:
     merged["wall_seconds"] = float(rec["wall_seconds"]) + float(summary["wall_seconds"])
     merged["compile_seconds"] = float(rec["compile_seconds"]) + \
         float(summary["compile_seconds"])
-    total_sims = int(sum(merged["episode_steps"])) * int(summary["sims"])
+    parts = (rec.get("parts") or [_part_info(rec, 0)]) + [_part_info(summary, n)]
+    merged["parts"] = parts
+    # The rate of what ran, as a fresh record gives it: a batched part's rate is its
+    # batch's (runner's sims_per_second), so sum the parts' batch simulations.
+    if all(_is_number(p.get("batch_sims")) for p in parts):
+        total_sims = sum(float(p["batch_sims"]) for p in parts)
+    else:                       # parts written before batch_sims was kept
+        total_sims = int(sum(merged["episode_steps"])) * int(summary["sims"])
     merged["sims_per_second"] = total_sims / merged["wall_seconds"] \
         if merged["wall_seconds"] > 0 else float("nan")
-    parts = rec.get("parts") or [_part_info(rec, 0)]
-    merged["parts"] = parts + [_part_info(summary, n)]
     return merged
 
 
@@ -316,9 +321,17 @@ def _part_info(r: dict, first: int) -> dict:
     return {"first_episode": first, "episodes": r["episodes"],
             "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
             "batch_cells": r.get("batch_cells", 1),
-            "batch_episodes": r.get("batch_episodes"),
+            "batch_episodes": r.get("batch_episodes"), "batch_sims": _batch_sims(r),
             "git_commit": r.get("git_commit"), "device": r.get("device"),
             "finished_at": r.get("finished_at")}
+
+
+def _batch_sims(r: dict) -> Optional[float]:
+    """Simulations the part's batch ran (its rate times its seconds), None if unknown."""
+    sps, wall = r.get("sims_per_second"), r.get("wall_seconds")
+    if _is_number(sps) and _is_number(wall) and sps == sps:        # not NaN
+        return float(sps) * float(wall)
+    return None
 
 
 def seconds_per_episode(rec: dict) -> Optional[float]:

@@ -118,6 +118,9 @@ def test_killed_mid_cell_resumes_and_equals_an_uninterrupted_run(fresh, tmp_path
         assert sum(p["episodes"] for p in merged["parts"]) == EPISODES
         assert all(p["episodes"] == 2 for p in merged["parts"])
         assert all(p["batch_cells"] == 2 for p in merged["parts"])    # batched chunks
+        # the rate of what ran, as a fresh batched record gives it (the batches')
+        assert merged["sims_per_second"] == pytest.approx(
+            sum(p["batch_sims"] for p in merged["parts"]) / merged["wall_seconds"])
 
 
 def _as_schema1(rec):
@@ -346,3 +349,18 @@ def test_compile_only_compiles_the_first_chunks_shape(tmp_path, monkeypatch):
     assert res.returncode == 0, res.stderr
     assert [kw["episodes"] for kw in seen] == [4]
     assert "1 executable(s) for 2 cell(s) in 1 batch(es)" in res.stdout
+
+
+def test_a_merged_cell_reports_the_rate_of_what_ran():
+    """sims_per_second of a merged cell: the parts' batch simulations over their summed
+    seconds, as a fresh batched record reports its batch's rate (by hand: 32 sims/s for
+    10 s and 16 sims/s for 10 s make 480 simulations in 20 s, 24 sims/s)."""
+    from tests.experiments.test_sweep import fake_summary
+    from airec_jax.experiments.sweep_cells import merge_parts
+    a = dict(fake_summary(sweep.Cell("tiger", "default", "pomcp", 8, 2)),
+             wall_seconds=10.0, compile_seconds=1.0, sims_per_second=32.0, batch_cells=2)
+    b = dict(fake_summary(sweep.Cell("tiger", "default", "pomcp", 8, 4, first_episode=2)),
+             wall_seconds=10.0, compile_seconds=0.0, sims_per_second=16.0, batch_cells=2)
+    merged = merge_parts(a, b)
+    assert [p["batch_sims"] for p in merged["parts"]] == [320.0, 160.0]
+    assert merged["sims_per_second"] == 24.0 and merged["wall_seconds"] == 20.0
