@@ -25,8 +25,7 @@ import os
 from typing import Iterable, Optional
 
 from airec_jax.io import write_text_atomic
-from airec_jax.stats import mean_se
-from airec_jax.play.traces import cell_statistics  # noqa: F401 - how cells are summarised
+from airec_jax.play.traces import cell_statistics, return_statistics  # noqa: F401
 
 CSV_COLUMNS = (
     "domain", "setting", "planner", "sims", "episodes", "seed",
@@ -203,12 +202,7 @@ def validate_record(rec: dict) -> Optional[str]:
         except (KeyError, TypeError, ValueError) as e:
             return f"its per-episode data cannot be summarised ({type(e).__name__}: {e})"
     else:
-        import numpy as np
-        d_mean, d_se = mean_se(rec["episode_returns"])
-        u_mean, u_se = mean_se(rec["episode_undiscounted_returns"])
-        want = {"discounted_return_mean": d_mean, "discounted_return_se": d_se,
-                "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
-                "mean_steps": float(np.mean(rec["episode_steps"]))}
+        want = return_statistics(rec)
     for k, v in want.items():
         # compared as JSON text: NaN (a non-finite return) equals NaN, as written
         if json.dumps(rec.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):

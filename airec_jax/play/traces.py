@@ -96,15 +96,20 @@ def cell_statistics(arrays: dict) -> dict:
     """Every statistic of a cell from its per-episode data (``EPISODE_ARRAYS`` lists and
     the ``episode_intentions`` columns): what a fresh run reports and what merged parts
     recompute, by the same code."""
-    from airec_jax.stats import mean_se
-    d_mean, d_se = mean_se(arrays["episode_returns"])
-    u_mean, u_se = mean_se(arrays["episode_undiscounted_returns"])
     return {
-        "discounted_return_mean": d_mean, "discounted_return_se": d_se,
-        "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+        **return_statistics(arrays),
         "terminal_fraction": float(np.mean(np.asarray(arrays["episode_terminal"], bool))),
-        "mean_steps": float(np.mean(np.asarray(arrays["episode_steps"], np.int64))),
         "belief_empty_episodes": int(np.sum(np.asarray(arrays["episode_belief_empty"],
                                                        bool))),
         "intentions": summary_from_columns(arrays["episode_intentions"]),
     }
+
+
+def return_statistics(arrays: dict) -> dict:
+    """The statistics of the returns and steps (what schema-1 cells keep lists for)."""
+    from airec_jax.stats import mean_se
+    d_mean, d_se = mean_se(arrays["episode_returns"])
+    u_mean, u_se = mean_se(arrays["episode_undiscounted_returns"])
+    return {"discounted_return_mean": d_mean, "discounted_return_se": d_se,
+            "undiscounted_return_mean": u_mean, "undiscounted_return_se": u_se,
+            "mean_steps": float(np.mean(np.asarray(arrays["episode_steps"], np.int64)))}
