@@ -36,6 +36,11 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   pooled state without clearing the old ones
   (docs/models.md#assembly-differences-and-quirks); clear them first, so every episode
   starts from P0 = 0.5 like ours.
+* ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
+  ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and print
+  ``airec_sim_steps tree=T rollout=R`` on stderr at exit, for the cost model's
+  nanoseconds per simulated step (``scripts/step_cost.py``). Two integer increments per
+  step: no measurable time.
 """
 from __future__ import annotations
 
@@ -50,7 +55,7 @@ import subprocess
 # Files of the rageplan folder that identify it and that the build needs.
 REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
                   "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h")
-PATCH_VERSION = "1"          # bump when PATCHES change, so old cached builds are not reused
+PATCH_VERSION = "2"          # bump when PATCHES change, so old cached builds are not reused
 CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
 EXE_NAME = "rageplan"
 CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)
@@ -84,6 +89,24 @@ PATCHES = (
           "docs/models.md#assembly-differences-and-quirks",
           "pooled start states keep the previous episode's truck-type records "
           "(docs/models.md#assembly-differences-and-quirks)"),
+    Patch("steps", "mcts.cpp", '#include "mcts.h"\n',
+          '#include "mcts.h"\n#include <cstdio>\n'
+          "// airec_jax peer patch: count the simulated steps, report them at exit.\n"
+          "long long airec_tree_steps = 0, airec_rollout_steps = 0;\n"
+          "static struct AirecStepReport { ~AirecStepReport() { std::fprintf(stderr, "
+          '"airec_sim_steps tree=%lld rollout=%lld\\n", airec_tree_steps, '
+          "airec_rollout_steps); } } airec_step_report;\n",
+          "simulated steps counted for the cost model (scripts/step_cost.py)"),
+    Patch("steps_tree", "mcts.cpp",
+          "    bool terminal = Simulator.Step(state, action, observation, immediateReward);",
+          "    ++airec_tree_steps;  // airec_jax peer patch\n"
+          "    bool terminal = Simulator.Step(state, action, observation, immediateReward);",
+          "tree steps counted"),
+    Patch("steps_rollout", "mcts.cpp",
+          "        terminal = Simulator.Step(state, action, observation, reward);",
+          "        ++airec_rollout_steps;  // airec_jax peer patch\n"
+          "        terminal = Simulator.Step(state, action, observation, reward);",
+          "rollout steps counted"),
 )
 
 
@@ -335,8 +358,20 @@ def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None)
     if res.returncode != 0:
         raise PeerError(f"the C++ planner failed on {cell.name} (exit {res.returncode}; "
                         f"output in {workdir}/stdout.txt)")
-    return {**parse_cpp_output(res.stdout, episodes), "wall_seconds": wall,
-            "command": cmd}
+    return {**parse_cpp_output(res.stdout, episodes), **parse_step_counts(res.stderr),
+            "wall_seconds": wall, "command": cmd}
+
+
+_STEPS = re.compile(r"^airec_sim_steps tree=(\d+) rollout=(\d+)\s*$", re.M)
+
+
+def parse_step_counts(stderr: str) -> dict:
+    """The simulated steps the ``steps`` patch reports: {"tree_steps", "rollout_steps"}
+    (empty if the line is missing, e.g. a build from before the patch)."""
+    m = _STEPS.findall(stderr)
+    if not m:
+        return {}
+    return {"tree_steps": int(m[-1][0]), "rollout_steps": int(m[-1][1])}
 
 
 def ours_command(cell: Cell, episodes: int, seed: int, json_path: str, core: int | None,

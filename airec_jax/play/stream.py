@@ -27,7 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import lane_search
+from airec_jax.search import lane_search, phases
 from airec_jax.xla import xla_options
 from airec_jax.play.episode import (EpisodeCarry, EpisodeResult, init_carry, real_step,
                                real_step_keys, result, search_count)
@@ -109,8 +109,9 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
     gi = jnp.minimum(idx, L - 1)
     ck, pk = _take(s.carry, gi), _take(s.params, gi)
     out = _take(s.d1, gi).output(_take(s.trees.trees, gi), ck.table)
-    new = jax.vmap(lambda p, ci, k, o, en: real_step(eng.domain, eng.cfg, eng.knobs, p, ci,
-                                                     k, o, en))(pk, ck, s.step_keys[gi], out, ok)
+    new = phases.run("real_step", jax.vmap(
+        lambda p, ci, k, o, en: real_step(eng.domain, eng.cfg, eng.knobs, p, ci, k, o, en)),
+        pk, ck, s.step_keys[gi], out, ok)
 
     # Finished episodes: record them, draw the next ones from the queue.
     fin = ok & (new.done | (new.t >= T))

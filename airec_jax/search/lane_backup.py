@@ -12,6 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from airec_jax.search import phases
 from airec_jax.search.lane_state import Pending
 from airec_jax.search.search_core import add_backup, backup_of
 
@@ -53,9 +54,18 @@ def apply(eng, ts, table, pend: Pending, head_only=False):
     # Node insertions of the previous step: written here, at the start of the next step,
     # because a scatter into the hash table in the step that also probes it makes XLA
     # copy the table (O(N)) every iteration.
-    t = t.replace(hash_keys=t.hash_keys.at[eng.tree_of, pend.slot].set(pend.key, mode="drop"),
-                  hash_vals=t.hash_vals.at[eng.tree_of, pend.slot].set(pend.node, mode="drop"))
-    t, table = add_backup(t, table, b, at=(bidx,))
+    none = jnp.full_like(pend.slot, eng.H)
+    t = phases.scatter("node_insert", lambda t, slot: t.replace(
+        hash_keys=t.hash_keys.at[eng.tree_of, slot].set(pend.key, mode="drop"),
+        hash_vals=t.hash_vals.at[eng.tree_of, slot].set(pend.node, mode="drop")),
+        t, pend.slot, none)
+    # Doubled (cost model): the same scatters again with every row and entry dropped.
+    drop = (jnp.full_like(b.rows, eng.capacity),
+            None if b.entries is None else jnp.full_like(b.entries, eng.n_entries))
+    t, table = phases.scatter(
+        "backup", lambda tt, ix: add_backup(*tt, b.replace(rows=ix[0], entries=ix[1]),
+                                            at=(bidx,)),
+        (t, table), (b.rows, b.entries), drop)
     ts = ts.replace(trees=t)
     if eng.W > 1:
         ts = ts.replace(vl_node=ts.vl_node.at[bidx, b.rows].add(-1, mode="drop"),

@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import relevance, tree as tree_lib
+from airec_jax.search import phases, relevance, tree as tree_lib
 from airec_jax.search.lane_backup import pending
 from airec_jax.search.lane_state import PATH_FIELDS, Lane, paths_of, where_lanes
 from airec_jax.search.search_core import d1_update, rollout_step, simulate_step, step_keys
@@ -25,8 +25,12 @@ def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
     s, depth = lane.state, lane.depth
     k_a, k_env = step_keys(lane.k_sim, depth)
     legal = domain.legal_actions(s, params)
-    a_tree = tree_lib.ucb_rows(k_a, n, value, nv, legal, knobs["exploration"], vn, vnv)
-    a_roll = relevance.rollout_action(domain, cfg, k_a, s, params)
+    a_tree = phases.run(
+        "ucb", lambda *x: tree_lib.ucb_rows(*x[:5], knobs["exploration"], *x[5:]),
+        k_a, n, value, nv, legal, vn, vnv)
+    a_roll = phases.run("rollout_policy",
+                        lambda k, st, p: relevance.rollout_action(domain, cfg, k, st, p),
+                        k_a, s, params)
     a = jnp.where(lane.in_tree, a_tree, a_roll)
     s2, z, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
     return a, s2, z, r, term
@@ -59,8 +63,8 @@ def _children(eng, ts, lanes, running, n, a, z, term):
     node = lanes.node
     intree = running & lanes.in_tree
     ekey = tree_lib.edge_key(node, a, z, A, O)
-    child, slot = jax.vmap(tree_lib.lookup_at, in_axes=(None, None, 0, 0))(
-        t.hash_keys, t.hash_vals, tid, ekey)
+    probe = jax.vmap(tree_lib.lookup_at, in_axes=(None, None, 0, 0))
+    child, slot = phases.run("hash_probe", probe, t.hash_keys, t.hash_vals, tid, ekey)
     n_a = jnp.take_along_axis(n, a[:, None], axis=1)[:, 0]
     want = intree & (child == EMPTY) & (n_a >= eng.cfg.expand_after) & ~term & ~lanes.create
     if W > 1:
@@ -120,21 +124,30 @@ def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
     lanes2, ends = jax.vmap(lambda l, *x: _update(eng.domain, D, eng.g, l, *x))(
         lanes, a, s2, z, r, term, nxt, win)
     ends = running & ends
-    lanes2 = where_lanes(running, lanes2, lanes, skip=PATH_FIELDS)
+    lanes2 = phases.run("lane_select", lambda m, n, o: where_lanes(m, n, o, skip=PATH_FIELDS),
+                        running, lanes2, lanes)
     lanes2, ends = burst(eng, lanes2, ends, running, params)
     # Tree steps append to the path: one scatter per array, not a [lanes, D] select.
     d = jnp.where(running & lanes.in_tree, lanes.depth, D)
-    put = lambda arr, v: arr.at[jnp.arange(eng.LW), d].set(v, mode="drop")
+    none = jnp.full_like(d, D)
+    lane_ids = jnp.arange(eng.LW)
+    put = lambda arr, v: phases.scatter(
+        "path_writes", lambda x, i: x.at[lane_ids, i].set(v, mode="drop"), arr, d, none)
     lanes2 = lanes2.replace(
         path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
         path_prefix=put(lanes.path_prefix, lanes.acc),
         path_reward=put(lanes.path_reward, r) if eng.cfg.use_ire else lanes.path_reward)
-    pend = pending(eng, lanes2, ends, *insert)
-    d1 = d1.write((tid, jnp.where(ends, lanes2.sim, eng.N_cap)), lanes2)   # N_cap: dropped
+    pend = phases.run("backup", lambda *x: pending(eng, *x), lanes2, ends, *insert)
+    d1 = phases.scatter("path_writes", lambda rec, i: rec.write((tid, i), lanes2), d1,
+                        jnp.where(ends, lanes2.sim, eng.N_cap),     # N_cap: dropped
+                        jnp.full_like(lanes2.sim, eng.N_cap))
 
     ts, sim = _next_sims(eng, ts, ends, lanes2.sim)
-    new = eng.start(keys, belief, count, sim, paths=paths_of(lanes2))
-    return ts, where_lanes(ends, new, lanes2, skip=PATH_FIELDS), d1, pend
+    new = phases.run("lane_start", lambda *x: eng.start(keys, belief, count, x[0], paths=x[1]),
+                     sim, paths_of(lanes2))
+    lanes3 = phases.run("lane_select", lambda m, n, o: where_lanes(m, n, o, skip=PATH_FIELDS),
+                        ends, new, lanes2)
+    return ts, lanes3, d1, pend
 
 
 def burst(eng, lanes, ends, running, params):

@@ -12,7 +12,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import capacity, relevance, tree as tree_lib
+from airec_jax.search import capacity, phases, relevance, tree as tree_lib
 from airec_jax.search.tree import EMPTY, ROOT
 
 
@@ -110,10 +110,11 @@ def sim_start(key, sim, count):
 
 def simulate_step(domain, cfg, knobs, params, key, state, action):
     """One simulated robot step with the planner's (possibly shaped) reward."""
-    nxt, obs, reward, done = domain.step(key, state, action, params)
+    nxt, obs, reward, done = phases.run("domain_step", domain.step, key, state, action, params)
     if cfg.use_shaping:
-        reward = reward + relevance.shaping_bonus(domain, cfg, knobs, params, state, action,
-                                                  nxt)
+        reward = reward + phases.run(
+            "shaping", lambda p, s, a, s2: relevance.shaping_bonus(domain, cfg, knobs, p, s, a, s2),
+            params, state, action, nxt)
     return nxt, obs, reward, done
 
 
@@ -121,7 +122,9 @@ def rollout_step(domain, cfg, knobs, params, sim_key, state, depth, ret, disc):
     """One step of the rollout policy: (state, depth + 1, terminal, ret + disc r,
     disc gamma)."""
     k_pol, k_env = step_keys(sim_key, depth)
-    a = relevance.rollout_action(domain, cfg, k_pol, state, params)
+    a = phases.run("rollout_policy",
+                   lambda k, s, p: relevance.rollout_action(domain, cfg, k, s, p),
+                   k_pol, state, params)
     s2, _, r, term = simulate_step(domain, cfg, knobs, params, k_env, state, a)
     return s2, depth + 1, term, ret + disc * r, disc * domain.discount
 

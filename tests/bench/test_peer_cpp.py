@@ -30,6 +30,18 @@ void create(S* state, int NumTypes) {
     state->NumTypes = NumTypes;
 }
 """
+MCTS_CPP = """#include "mcts.h"
+struct Sim { bool Step(int& s, int a, int& o, double& r) const { return s == a && o < r; } };
+bool tree(Sim& Simulator, int& state, int action, int& observation, double& immediateReward) {
+    bool terminal = Simulator.Step(state, action, observation, immediateReward);
+    return terminal;
+}
+bool roll(Sim& Simulator, int& state, int action, int& observation, double& reward) {
+    bool terminal;
+        terminal = Simulator.Step(state, action, observation, reward);
+    return terminal;
+}
+"""
 MAIN_CPP = """#include "assembly_worker.h"
 int main() { ASSEMBLY_PARAMS p; p.ASSEMBLY_INCORAP(); return p.needsGlue.size() == 2 ? 0 : 1; }
 """
@@ -40,7 +52,9 @@ def fake_rageplan(root, main=MAIN_CPP):
     for f in pc.REQUIRED_FILES:
         with open(os.path.join(root, f), "w") as fh:
             fh.write({"assembly_worker.h": WORKER_H, "assembly_robot.cpp": ROBOT_CPP,
-                      "main.cpp": main}.get(f, "// stand-in\n"))
+                      "mcts.cpp": MCTS_CPP, "main.cpp": main}.get(f, "// stand-in\n"))
+    with open(os.path.join(root, "mcts.h"), "w") as fh:
+        fh.write("#pragma once\n")
     return root
 
 
@@ -108,9 +122,12 @@ def test_cpp_configuration():
 
 def test_patches(tmp_path):
     src = fake_rageplan(str(tmp_path / "rp"))
-    assert pc.apply_patches(src) == ["glue", "q27"]
+    assert pc.apply_patches(src) == ["glue", "q27", "steps", "steps_tree", "steps_rollout"]
     assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
     assert "state->po_truck.clear();" in open(os.path.join(src, "assembly_robot.cpp")).read()
+    mcts = open(os.path.join(src, "mcts.cpp")).read()
+    assert mcts.count("++airec_tree_steps;") == 1 and mcts.count("++airec_rollout_steps;") == 1
+    assert "airec_sim_steps tree=%lld rollout=%lld" in mcts
     src2 = fake_rageplan(str(tmp_path / "rp2"))
     with open(os.path.join(src2, "assembly_robot.cpp"), "w") as fh:
         fh.write("// rewritten upstream\n")
@@ -160,6 +177,27 @@ def test_parse_cpp_output():
         pc.parse_cpp_output(CPP_STDOUT.replace("Runs = 3", "Runs = 4"))
     with pytest.raises(pc.PeerError, match="disagrees"):
         pc.parse_cpp_output(CPP_STDOUT.replace("-28.734 +- 3.81834", "-10 +- 3.8"))
+
+
+@pytest.mark.skipif(not HAVE_GXX, reason="needs g++")
+def test_step_count_patch_compiles_and_reports(tmp_path):
+    """The patched counters run in a real program: two tree and one rollout step counted,
+    reported on stderr at exit, parsed back."""
+    src = fake_rageplan(str(tmp_path / "rp"))
+    pc.apply_patches(src)
+    with open(os.path.join(src, "main.cpp"), "w") as fh:
+        fh.write('struct Sim { bool Step(int& s, int a, int& o, double& r) const; };\n'
+                 'bool Sim::Step(int& s, int a, int& o, double& r) const { return false; }\n'
+                 'bool tree(Sim&, int&, int, int&, double&);\n'
+                 'bool roll(Sim&, int&, int, int&, double&);\n'
+                 'int main() { Sim m; int s = 0, o = 0; double r = 0;\n'
+                 '  tree(m, s, 0, o, r); tree(m, s, 0, o, r); roll(m, s, 0, o, r); }\n')
+    exe = str(tmp_path / "a.out")
+    cpp = [os.path.join(src, f) for f in ("main.cpp", "mcts.cpp")]
+    subprocess.run([os.environ.get("CXX", "g++"), "-O1", "-o", exe, *cpp], check=True)
+    res = subprocess.run([exe], capture_output=True, text=True, timeout=60)
+    assert pc.parse_step_counts(res.stderr) == {"tree_steps": 2, "rollout_steps": 1}
+    assert pc.parse_step_counts("no such line\n") == {}
 
 
 def test_script_bad_input(tmp_path):

@@ -1,0 +1,286 @@
+#!/usr/bin/env python3
+"""The cost model (issue #27): nanoseconds per simulated step, ours and the C++'s, and
+ours split by phase.
+
+For each cell (default: Maintenance medium POMCP and RAGE at 1024 sims, Assembly POMCP
+and RAGE at 8192) it
+
+1. counts the simulated steps (tree steps + rollout steps) of our episodes, exactly: the
+   sequential reference search (which equals the lane engine bit for bit) replayed on
+   the same episodes with counters, its returns checked against the timed run's;
+2. times the streaming runner as ``airec run`` plays the cell on one JAX CPU device
+   (compile excluded, fastest of --repeats), and divides by the count;
+3. splits our time by **doubling ablation** (:mod:`airec_jax.search.phases`): for each
+   phase, the same program with that phase computed twice (the second result discarded
+   behind an optimisation barrier, or for in-place scatters the same scatter again with
+   every index dropped), so episodes and loop trip counts stay identical; the extra time
+   is the phase's marginal cost. What no phase claims is the loop itself (selects,
+   carries, the iteration, the small per-lane bookkeeping);
+4. with ``--cpp SOURCE_DIR`` (a local copy of the authors' ``src/rageplan``, built by
+   ``scripts/peer_cpp.py``'s helpers with a step-counting patch) times the C++ on the same
+   number of episodes and divides by its own counted steps.
+
+Our programs run every loop as one compiled kernel on a CPU (airec_jax/xla/xla_flags.py),
+so no kernel-level profile can see inside a lane step; that is why the split is by
+ablation. Doubling measures a phase in the context of the others (caches warm, the
+kernel's registers shared), so the shares are marginal costs, not a partition: read
+them as where a cut would pay.
+
+  python3 scripts/step_cost.py --cpp /path/to/rageplan --json results/bench/step_cost.json
+  python3 scripts/step_cost.py --cells maintenance-pomcp --phases ucb,domain_step --episodes 10
+
+Run it on an idle core (taskset -c N): it takes minutes per cell (one compilation per
+phase).
+"""
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                           + " --xla_force_host_platform_device_count=1").strip()
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from airec_jax.bench import peer_cpp as pc  # noqa: E402
+from airec_jax.cli.args import Parser, add_cell_args, bucket_batch, fail, int_arg  # noqa: E402
+from airec_jax.io import write_json_atomic  # noqa: E402
+from airec_jax.play import stream  # noqa: E402
+from airec_jax.play.episode import (init_carry, real_step, real_step_keys, result,  # noqa: E402
+                                    search_count)
+from airec_jax.search import phases, search as search_lib, tree as tree_lib  # noqa: E402
+from airec_jax.search.search_core import (  # noqa: E402
+    D1Record, SearchSetup, add_backup, backup_of, rollout_step, sim_start)
+from airec_jax.xla import xla_options  # noqa: E402
+
+DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
+SIMS = {"maintenance": 1024, "assembly": 8192}
+SETTING = {"maintenance": "medium", "assembly": "default"}
+
+
+# ------------------------------------------------------------------ counting the steps
+
+def _counting_search(domain, cfg, knobs, params, key, belief, count, table):
+    """search.search with counters: (SearchOutput, int32[2] tree and rollout steps)."""
+    setup = SearchSetup(domain, cfg, knobs)
+    D = setup.D
+
+    def one_sim(i, carry):
+        tree, d1, table, steps = carry
+        idx, k_sim = sim_start(key, i, count)
+        c = search_lib._descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D,
+                                setup.g)
+        x = jax.lax.while_loop(
+            lambda x: (x[1] < D) & ~x[2],
+            lambda x: rollout_step(domain, cfg, knobs, params, k_sim, x[0], x[1], x[3], x[4]),
+            (c["state"], c["depth"], jnp.bool_(False), jnp.float32(0.0), jnp.float32(1.0)))
+        tail = jnp.where(c["term"], 0.0, x[3])
+        tree, table = add_backup(tree, table, backup_of(setup, c, c["depth"], tail, c["term"]))
+        tree = tree_lib.insert(tree, c["create"], c["slot"], c["key"])
+        n = jnp.stack([c["depth"], jnp.where(c["term"], 0, x[1] - c["depth"])])
+        return tree, d1.write((i,), c), table, steps + n
+
+    init = (tree_lib.empty_tree(setup.capacity, domain.num_actions),
+            D1Record.zeros((setup.N_cap,), domain.state_size), table, jnp.zeros(2, jnp.int32))
+    tree, d1, table, steps = jax.lax.fori_loop(0, setup.N, one_sim, init)
+    return d1.output(tree, table), steps
+
+
+def count_steps(dom, cfg, knobs, keys, params):
+    """(EpisodeResult, int64[E, 2] tree and rollout steps per episode) of the reference
+    runner with counters; the streaming runner searches only outside the fallback."""
+    T = dom.max_steps
+
+    def episode(key, p):
+        c0, k_steps = init_carry(dom, cfg, key, p, knobs)
+
+        def body(x):
+            c, steps = x
+            ks = real_step_keys(k_steps, c.t)
+            out, n = _counting_search(dom, cfg, knobs, p, ks[0], c.belief, search_count(c),
+                                      c.table)
+            return (real_step(dom, cfg, knobs, p, c, ks, out),
+                    steps.at[c.t].set(jnp.where(c.fallback, 0, n)))
+
+        c, steps = jax.lax.while_loop(lambda x: (x[0].t < T) & ~x[0].done, body,
+                                      (c0, jnp.zeros((T, 2), jnp.int32)))
+        return result(c), steps
+
+    res, steps = xla_options.jit(jax.vmap(episode))(keys, params)
+    return res, np.asarray(steps, np.int64).sum(axis=1)
+
+
+# ------------------------------------------------------------------ timing
+
+def compiled_stream(dom, cfg, knobs, keys, params, lanes, group, doubled=()):
+    phases.set_doubled(doubled)
+    jax.clear_caches()         # the phase set is read at trace time
+    try:
+        return stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile()
+    finally:
+        phases.set_doubled(())
+
+
+def fastest(compiled, keys, params, knobs, repeats):
+    """(fastest wall seconds of ``repeats`` warm runs, the last run's results)."""
+    out = jax.block_until_ready(compiled(keys, params, knobs))     # warm
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(keys, params, knobs))
+        walls.append(time.perf_counter() - t0)
+    return min(walls), out
+
+
+def cell_args(domain, planner, episodes):
+    ap = Parser(prog="step_cost")
+    add_cell_args(ap)
+    return ap.parse_args(["--domain", domain, "--setting", SETTING[domain], "--planner",
+                          planner, "--sims", str(SIMS[domain]), "--episodes", str(episodes)])
+
+
+def measure_cell(name, args, cpp_exe):
+    domain, planner = name.split("-")
+    dom, cfg, knobs, keys, params, lanes, group = bucket_batch(
+        cell_args(domain, planner, args.episodes))
+    from airec_jax.search import capacity
+    N = int(capacity.sims(cfg, knobs))
+    row = {"cell": f"{domain}-{SETTING[domain]}-{planner}-{N}", "episodes": args.episodes,
+           "lanes": lanes}
+
+    t0 = time.perf_counter()
+    ref, steps = count_steps(dom, cfg, knobs, keys, params)
+    row["count_seconds"] = time.perf_counter() - t0
+    tree_steps, rollout_steps = int(steps[:, 0].sum()), int(steps[:, 1].sum())
+    total = tree_steps + rollout_steps
+    row.update(tree_steps=tree_steps, rollout_steps=rollout_steps, sim_steps=total)
+
+    base_c = compiled_stream(dom, cfg, knobs, keys, params, lanes, group)
+    base, out = fastest(base_c, keys, params, knobs, args.repeats)
+    same = np.array_equal(np.asarray(out.discounted_return), np.asarray(ref.discounted_return))
+    if not same:
+        fail(f"{name}: the counting replay's returns differ from the timed run's")
+    searches = int(np.asarray(out.steps).sum() - np.asarray(out.belief_empty).sum())
+    row.update(ours_seconds=base, ours_ns_per_step=1e9 * base / total,
+               simulations=N * searches, steps_per_simulation=total / max(1, N * searches),
+               discounted_return_mean=float(np.mean(np.asarray(out.discounted_return))))
+    print(f"{row['cell']}: {args.episodes} episodes, {total:,} simulated steps "
+          f"({tree_steps:,} tree + {rollout_steps:,} rollout, "
+          f"{row['steps_per_simulation']:.2f} per simulation); ours {base:.3f} s = "
+          f"{row['ours_ns_per_step']:.1f} ns per step", flush=True)
+
+    split = {}
+    for ph in args.phases:
+        if ph == "shaping" and not cfg.use_shaping:
+            continue
+        c = compiled_stream(dom, cfg, knobs, keys, params, lanes, group, doubled=(ph,))
+        t, o2 = fastest(c, keys, params, knobs, args.repeats)
+        if not np.array_equal(np.asarray(o2.discounted_return),
+                              np.asarray(out.discounted_return)):
+            fail(f"{name}: doubling {ph} changed the episodes (a bug in its hook)")
+        # Re-time the base between variants: the machine drifts; keep its fastest.
+        b, _ = fastest(base_c, keys, params, knobs, 1)
+        base = min(base, b)
+        split[ph] = t
+        print(f"  {ph:15s} doubled {t:8.3f} s", flush=True)
+    row["ours_seconds"] = base
+    row["ours_ns_per_step"] = 1e9 * base / total
+    row["phase_ns_per_step"] = {ph: 1e9 * max(0.0, t - base) / total for ph, t in split.items()}
+    row["phase_doubled_seconds"] = split
+
+    if cpp_exe:
+        cell = pc.parse_cells(f"{domain}-{planner}", sims=N, setting=SETTING[domain])[0]
+        walls, cpp = [], None
+        for i in range(args.repeats):
+            cpp = pc.run_cpp(cpp_exe, cell, args.episodes,
+                             os.path.join(args.workdir, f"{name}-{i}"), None)
+            walls.append(cpp["wall_seconds"])
+        if "tree_steps" not in cpp:
+            fail("the C++ build does not count its steps (rebuild: its patches changed)")
+        cpp_total = cpp["tree_steps"] + cpp["rollout_steps"]
+        row.update(cpp_seconds=min(walls), cpp_tree_steps=cpp["tree_steps"],
+                   cpp_rollout_steps=cpp["rollout_steps"], cpp_sim_steps=cpp_total,
+                   cpp_ns_per_step=1e9 * min(walls) / cpp_total,
+                   cpp_discounted_return_mean=cpp["discounted_return_mean"])
+    return row
+
+
+def print_table(rows, phase_names):
+    cells = [r["cell"] for r in rows]
+    w = max(14, *(len(c) for c in cells))
+    print()
+    print("ns per simulated step (tree + rollout steps, counted); ours split by doubling "
+          "ablation")
+    print(f"{'':18s}" + "".join(f"{c:>{w + 1}s}" for c in cells))
+
+    def line(label, vals, fmt="{:.1f}"):
+        print(f"{label:18s}" + "".join(f"{(fmt.format(v) if v is not None else '-'):>{w + 1}s}"
+                                       for v in vals))
+
+    line("steps / sim", [r["steps_per_simulation"] for r in rows], "{:.2f}")
+    line("ours", [r["ours_ns_per_step"] for r in rows])
+    line("C++", [r.get("cpp_ns_per_step") for r in rows])
+    line("ours / C++", [r["ours_ns_per_step"] / r["cpp_ns_per_step"]
+                        if "cpp_ns_per_step" in r else None for r in rows], "{:.2f}")
+    for ph in phase_names:
+        line(f"  {ph}", [r["phase_ns_per_step"].get(ph) for r in rows])
+    line("  (unclaimed)", [r["ours_ns_per_step"] - sum(r["phase_ns_per_step"].values())
+                           for r in rows])
+
+
+def main():
+    ap = Parser(prog="step_cost", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", default=",".join(DEFAULT_CELLS),
+                    help="comma list of DOMAIN-PLANNER (maintenance|assembly, pomcp|pgs|rage)")
+    ap.add_argument("--episodes", type=int_arg("episodes", 1), default=20,
+                    help="episodes per cell (seed 0), ours and the C++'s")
+    ap.add_argument("--repeats", type=int_arg("repeats", 1), default=2)
+    ap.add_argument("--phases", default=",".join(phases.PHASES),
+                    help=f"comma list of phases to double ({', '.join(phases.PHASES)}); "
+                         "empty: none")
+    ap.add_argument("--cpp", default=None, metavar="SOURCE_DIR",
+                    help="local copy of intention_recognition_ros/src/rageplan")
+    ap.add_argument("--workdir", default=None, help="C++ run folders (default: a temp dir)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    names = [c for c in args.cells.split(",") if c]
+    for c in names:
+        d, _, p = c.partition("-")
+        if d not in SIMS or p not in ("pomcp", "pgs", "rage"):
+            ap.error(f"--cells: {c!r} is not DOMAIN-PLANNER with DOMAIN in maintenance, "
+                     "assembly and PLANNER in pomcp, pgs, rage")
+    args.phases = [p for p in args.phases.split(",") if p]
+    bad = sorted(set(args.phases) - set(phases.PHASES))
+    if bad:
+        ap.error(f"--phases: unknown {', '.join(bad)}; allowed: {', '.join(phases.PHASES)}")
+    cpp_exe = None
+    if args.cpp:
+        try:
+            cpp_exe = pc.build(pc.validate_source(args.cpp))["exe"]
+        except pc.PeerError as e:
+            ap.error(str(e))
+    if args.workdir is None:
+        import tempfile
+        args.workdir = tempfile.mkdtemp(prefix="step_cost_")
+
+    rows = [measure_cell(n, args, cpp_exe) for n in names]
+    print_table(rows, args.phases)
+    if args.json:
+        from airec_jax.play.runner import environment
+        write_json_atomic(args.json, {
+            "command": " ".join(sys.argv), "episodes_seed": 0, "repeats": args.repeats,
+            "rows": rows, **environment(),
+            "cpu": platform.processor() or platform.machine(),
+            "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat()})
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
