@@ -62,6 +62,7 @@ from airec_jax.xla import xla_options  # noqa: E402
 DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
 SIMS = {"maintenance": 1024, "assembly": 8192}
 SETTING = {"maintenance": "medium", "assembly": "default"}
+EPISODES = {"maintenance": 20, "assembly": 5}     # about 10 s per run and cell
 
 
 # ------------------------------------------------------------------ counting the steps
@@ -127,9 +128,10 @@ def compiled_stream(dom, cfg, knobs, keys, params, lanes, group, doubled=()):
         phases.set_doubled(())
 
 
-def fastest(compiled, keys, params, knobs, repeats):
-    """(fastest wall seconds of ``repeats`` warm runs, the last run's results)."""
-    out = jax.block_until_ready(compiled(keys, params, knobs))     # warm
+def fastest(compiled, keys, params, knobs, repeats, warm=True):
+    """(fastest wall seconds of ``repeats`` runs, the last run's results); a first,
+    untimed run if ``warm``."""
+    out = jax.block_until_ready(compiled(keys, params, knobs)) if warm else None
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -147,11 +149,12 @@ def cell_args(domain, planner, episodes):
 
 def measure_cell(name, args, cpp_exe):
     domain, planner = name.split("-")
+    episodes = args.episodes or EPISODES[domain]
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(
-        cell_args(domain, planner, args.episodes))
+        cell_args(domain, planner, episodes))
     from airec_jax.search import capacity
     N = int(capacity.sims(cfg, knobs))
-    row = {"cell": f"{domain}-{SETTING[domain]}-{planner}-{N}", "episodes": args.episodes,
+    row = {"cell": f"{domain}-{SETTING[domain]}-{planner}-{N}", "episodes": episodes,
            "lanes": lanes}
 
     t0 = time.perf_counter()
@@ -170,7 +173,7 @@ def measure_cell(name, args, cpp_exe):
     row.update(ours_seconds=base, ours_ns_per_step=1e9 * base / total,
                simulations=N * searches, steps_per_simulation=total / max(1, N * searches),
                discounted_return_mean=float(np.mean(np.asarray(out.discounted_return))))
-    print(f"{row['cell']}: {args.episodes} episodes, {total:,} simulated steps "
+    print(f"{row['cell']}: {episodes} episodes, {total:,} simulated steps "
           f"({tree_steps:,} tree + {rollout_steps:,} rollout, "
           f"{row['steps_per_simulation']:.2f} per simulation); ours {base:.3f} s = "
           f"{row['ours_ns_per_step']:.1f} ns per step", flush=True)
@@ -180,13 +183,15 @@ def measure_cell(name, args, cpp_exe):
         if ph == "shaping" and not cfg.use_shaping:
             continue
         c = compiled_stream(dom, cfg, knobs, keys, params, lanes, group, doubled=(ph,))
-        t, o2 = fastest(c, keys, params, knobs, args.repeats)
+        o2 = jax.block_until_ready(c(keys, params, knobs))                 # warm
         if not np.array_equal(np.asarray(o2.discounted_return),
                               np.asarray(out.discounted_return)):
             fail(f"{name}: doubling {ph} changed the episodes (a bug in its hook)")
-        # Re-time the base between variants: the machine drifts; keep its fastest.
-        b, _ = fastest(base_c, keys, params, knobs, 1)
-        base = min(base, b)
+        # Alternate base and variant runs (the machine drifts); keep the fastest of each.
+        t = float("inf")
+        for _ in range(args.repeats):
+            t = min(t, fastest(c, keys, params, knobs, 1, warm=False)[0])
+            base = min(base, fastest(base_c, keys, params, knobs, 1, warm=False)[0])
         split[ph] = t
         print(f"  {ph:15s} doubled {t:8.3f} s", flush=True)
     row["ours_seconds"] = base
@@ -198,7 +203,7 @@ def measure_cell(name, args, cpp_exe):
         cell = pc.parse_cells(f"{domain}-{planner}", sims=N, setting=SETTING[domain])[0]
         walls, cpp = [], None
         for i in range(args.repeats):
-            cpp = pc.run_cpp(cpp_exe, cell, args.episodes,
+            cpp = pc.run_cpp(cpp_exe, cell, episodes,
                              os.path.join(args.workdir, f"{name}-{i}"), None)
             walls.append(cpp["wall_seconds"])
         if "tree_steps" not in cpp:
@@ -207,8 +212,26 @@ def measure_cell(name, args, cpp_exe):
         row.update(cpp_seconds=min(walls), cpp_tree_steps=cpp["tree_steps"],
                    cpp_rollout_steps=cpp["rollout_steps"], cpp_sim_steps=cpp_total,
                    cpp_ns_per_step=1e9 * min(walls) / cpp_total,
+                   cpp_searches=cpp["searches"],
+                   cpp_ms_per_real_step=1e3 * min(walls) / cpp["searches"],
                    cpp_discounted_return_mean=cpp["discounted_return_mean"])
     return row
+
+
+def plan_latency(calls=50):
+    """Milliseconds per warm ``airec_jax.Planner.plan`` call at 1024 sims on Maintenance
+    medium (POMCP) from the initial belief: the median and the fastest of ``calls``,
+    each with its own seed."""
+    import airec_jax
+    planner = airec_jax.Planner("maintenance", setting="medium", sims=1024)
+    belief = planner.initial_belief(seed=0)
+    planner.plan(belief, seed=0)                 # compile
+    times = []
+    for i in range(calls):
+        t0 = time.perf_counter()
+        planner.plan(belief, seed=i)
+        times.append(1e3 * (time.perf_counter() - t0))
+    return {"calls": calls, "median_ms": float(np.median(times)), "fastest_ms": min(times)}
 
 
 def print_table(rows, phase_names):
@@ -239,8 +262,9 @@ def main():
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cells", default=",".join(DEFAULT_CELLS),
                     help="comma list of DOMAIN-PLANNER (maintenance|assembly, pomcp|pgs|rage)")
-    ap.add_argument("--episodes", type=int_arg("episodes", 1), default=20,
-                    help="episodes per cell (seed 0), ours and the C++'s")
+    ap.add_argument("--episodes", type=int_arg("episodes", 1), default=None,
+                    help="episodes per cell (seed 0), ours and the C++'s (default: "
+                         f"{', '.join(f'{d} {n}' for d, n in EPISODES.items())})")
     ap.add_argument("--repeats", type=int_arg("repeats", 1), default=2)
     ap.add_argument("--phases", default=",".join(phases.PHASES),
                     help=f"comma list of phases to double ({', '.join(phases.PHASES)}); "
@@ -248,6 +272,8 @@ def main():
     ap.add_argument("--cpp", default=None, metavar="SOURCE_DIR",
                     help="local copy of intention_recognition_ros/src/rageplan")
     ap.add_argument("--workdir", default=None, help="C++ run folders (default: a temp dir)")
+    ap.add_argument("--no-plan-latency", dest="plan_latency", action="store_false",
+                    help="skip the Planner.plan latency (median of 50 warm calls)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     names = [c for c in args.cells.split(",") if c]
@@ -272,11 +298,22 @@ def main():
 
     rows = [measure_cell(n, args, cpp_exe) for n in names]
     print_table(rows, args.phases)
+    latency = None
+    if args.plan_latency:
+        latency = plan_latency()
+        cpp_row = next((r for r in rows if r["cell"] == "maintenance-medium-pomcp-1024"
+                        and "cpp_ms_per_real_step" in r), None)
+        cpp_ms = cpp_row["cpp_ms_per_real_step"] if cpp_row else None
+        latency["cpp_ms_per_real_step"] = cpp_ms
+        print(f"\nPlanner.plan, Maintenance medium POMCP 1024 sims, initial belief, warm: "
+              f"median {latency['median_ms']:.2f} ms, fastest {latency['fastest_ms']:.2f} ms "
+              f"of {latency['calls']} calls; C++ per real step of the same cell: "
+              + (f"{cpp_ms:.2f} ms" if cpp_ms else "not run (--cpp, maintenance-pomcp)"))
     if args.json:
         from airec_jax.play.runner import environment
         write_json_atomic(args.json, {
             "command": " ".join(sys.argv), "episodes_seed": 0, "repeats": args.repeats,
-            "rows": rows, **environment(),
+            "rows": rows, "plan_latency": latency, **environment(),
             "cpu": platform.processor() or platform.machine(),
             "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat()})
         print(f"wrote {args.json}")

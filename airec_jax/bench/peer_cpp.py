@@ -37,10 +37,11 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   (docs/models.md#assembly-differences-and-quirks); clear them first, so every episode
   starts from P0 = 0.5 like ours.
 * ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
-  ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and print
-  ``airec_sim_steps tree=T rollout=R`` on stderr at exit, for the cost model's
-  nanoseconds per simulated step (``scripts/step_cost.py``). Two integer increments per
-  step: no measurable time.
+  ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and the
+  searches (``SelectAction`` calls of ``experiment.cpp``: one per real step), and print
+  ``airec_sim_steps tree=T rollout=R searches=K`` on stderr at exit, for the cost model's
+  nanoseconds per simulated step and time per real step (``scripts/step_cost.py``). An
+  integer increment per step: no measurable time.
 """
 from __future__ import annotations
 
@@ -92,10 +93,10 @@ PATCHES = (
     Patch("steps", "mcts.cpp", '#include "mcts.h"\n',
           '#include "mcts.h"\n#include <cstdio>\n'
           "// airec_jax peer patch: count the simulated steps, report them at exit.\n"
-          "long long airec_tree_steps = 0, airec_rollout_steps = 0;\n"
+          "long long airec_tree_steps = 0, airec_rollout_steps = 0, airec_searches = 0;\n"
           "static struct AirecStepReport { ~AirecStepReport() { std::fprintf(stderr, "
-          '"airec_sim_steps tree=%lld rollout=%lld\\n", airec_tree_steps, '
-          "airec_rollout_steps); } } airec_step_report;\n",
+          '"airec_sim_steps tree=%lld rollout=%lld searches=%lld\\n", airec_tree_steps, '
+          "airec_rollout_steps, airec_searches); } } airec_step_report;\n",
           "simulated steps counted for the cost model (scripts/step_cost.py)"),
     Patch("steps_tree", "mcts.cpp",
           "    bool terminal = Simulator.Step(state, action, observation, immediateReward);",
@@ -107,6 +108,11 @@ PATCHES = (
           "        ++airec_rollout_steps;  // airec_jax peer patch\n"
           "        terminal = Simulator.Step(state, action, observation, reward);",
           "rollout steps counted"),
+    Patch("steps_search", "experiment.cpp",
+          "        int action = mcts->SelectAction(); ///MCTS search",
+          "        extern long long airec_searches; ++airec_searches;  // airec_jax peer patch\n"
+          "        int action = mcts->SelectAction(); ///MCTS search",
+          "searches (real steps) counted, for the time per real step"),
 )
 
 
@@ -362,16 +368,17 @@ def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None)
             "wall_seconds": wall, "command": cmd}
 
 
-_STEPS = re.compile(r"^airec_sim_steps tree=(\d+) rollout=(\d+)\s*$", re.M)
+_STEPS = re.compile(r"^airec_sim_steps tree=(\d+) rollout=(\d+) searches=(\d+)\s*$", re.M)
 
 
 def parse_step_counts(stderr: str) -> dict:
-    """The simulated steps the ``steps`` patch reports: {"tree_steps", "rollout_steps"}
+    """What the ``steps`` patches report: {"tree_steps", "rollout_steps", "searches"}
     (empty if the line is missing, e.g. a build from before the patch)."""
     m = _STEPS.findall(stderr)
     if not m:
         return {}
-    return {"tree_steps": int(m[-1][0]), "rollout_steps": int(m[-1][1])}
+    return {"tree_steps": int(m[-1][0]), "rollout_steps": int(m[-1][1]),
+            "searches": int(m[-1][2])}
 
 
 def ours_command(cell: Cell, episodes: int, seed: int, json_path: str, core: int | None,

@@ -1,11 +1,20 @@
 """The lane engine's backups: what the lanes whose simulation ended add to their trees
-(:class:`airec_jax.search.lane_state.Pending`), and writing it in with masked scatters, in place.
+(:class:`airec_jax.search.lane_state.Pending`), and writing it in, in place.
 
-A scatter costs per update, dropped or not, and tree paths are short, so the inner loop
-of :meth:`airec_jax.search.lane_search.Engine.run` backs up only the first ``HEAD`` path entries
-and leaves the loop when a path is longer; the full [lanes, D] backup happens outside it.
-The rules themselves (returns, IRE targets, the scatter-add) are the reference search's,
-from :mod:`airec_jax.search.search_core`.
+A scatter on a CPU costs per update, dropped or not, and most lanes do not end a
+simulation in a given step (a Maintenance simulation is about 4 steps long), so a
+[lanes, depth] scatter of masked paths did 8 x 16 updates per array and iteration for the
+few real ones, and was a quarter of a search step (``scripts/step_cost.py``). Here the
+backups are a loop over the lanes with a nested loop over each ended lane's path: only
+the path entries that exist are visited, each with one-element updates.
+
+The pending record keeps per lane only the path length and the discounted total of its
+return; the path itself is read from the lane (its path arrays survive the start of the
+lane's next simulation until its first tree step, which comes after the backup). The
+returns are the reference search's (:func:`airec_jax.search.search_core.path_returns`,
+the same float operations entry by entry), and the entries are added in the order a
+[lanes, depth] scatter adds them (lane by lane, the path from the root), so sums that
+two lanes of a tree add to the same node (wave-parallel search) are bit-identical too.
 """
 from __future__ import annotations
 
@@ -14,9 +23,7 @@ import jax.numpy as jnp
 
 from airec_jax.search import phases
 from airec_jax.search.lane_state import Pending
-from airec_jax.search.search_core import add_backup, backup_of
-
-HEAD = 16   # path entries always backed up (see apply)
+from airec_jax.search.search_core import discounted_suffix
 
 
 def pending(eng, lanes, ends, slot, key, node) -> Pending:
@@ -26,10 +33,16 @@ def pending(eng, lanes, ends, slot, key, node) -> Pending:
     # tree (0 if it left on a terminal tree step); a lane still in the tree ended on a
     # terminal step or at the depth cap, with tail 0.
     tail = jnp.where(lanes.in_tree, 0.0, lanes.ret)
-    tree_term = lanes.term & (lanes.tree_len == lanes.depth)   # the last step was a tree step
-    b = jax.vmap(lambda l, tl, tt, e: backup_of(eng, l, l.tree_len, tl, tt, e))(
-        lanes, tail, tree_term, ends)
-    return Pending(backup=b, slot=slot, key=key, node=node)
+    length = jnp.where(ends, lanes.tree_len, 0)
+    # path_returns' total: acc + g_length tail (G_t = (total - prefix_t) / g_t).
+    total = lanes.acc + eng.g[lanes.tree_len] * tail
+    ire = last_ok = None
+    if eng.cfg.use_ire:
+        ire = jax.vmap(lambda r, n: discounted_suffix(r, n, eng.gf))(lanes.path_reward, length)
+        # A terminal last tree step passes its reward up but updates no entry.
+        last_ok = ~(lanes.term & (lanes.tree_len == lanes.depth))
+    return Pending(length=length, total=total, ire=ire, last_ok=last_ok, slot=slot, key=key,
+                   node=node)
 
 
 def no_pending(eng, lanes) -> Pending:
@@ -37,19 +50,43 @@ def no_pending(eng, lanes) -> Pending:
     return pending(eng, lanes, jnp.zeros((eng.LW,), bool), none, none, none)
 
 
-def long_pending(eng, pend: Pending):
-    """Some pending path is longer than the inner loop backs up."""
-    if eng.D <= HEAD:
-        return jnp.bool_(False)
-    return jnp.any(pend.backup.rows[:, HEAD:] < eng.capacity)
+def _add_paths(eng, arrays, lanes, pend: Pending, drop):
+    """Add every pending path entry to ``arrays`` (node_visits, child_visits,
+    child_value, table n, table S, vl_node, vl_child; the last four may be None).
+    ``drop``: bool[] every update goes out of range (the cost model's doubled pass)."""
+    M, E = eng.capacity, eng.n_entries
+
+    def entry(lane, d, arr):
+        nv, cv, val, tn, ts, vn, vc = arr
+        b = eng.tree_of[lane]
+        row = jnp.where(drop, M, lanes.path_node[lane, d])
+        act = lanes.path_action[lane, d]
+        g = (pend.total[lane] - lanes.path_prefix[lane, d]) / eng.g[d]
+        nv = nv.at[b, row].add(1, mode="drop")
+        cv = cv.at[b, row, act].add(1, mode="drop")
+        val = val.at[b, row, act].add(g, mode="drop")
+        if tn is not None:
+            e = eng.entry_of[act]
+            ok = (e >= 0) & ((d < pend.length[lane] - 1) | pend.last_ok[lane]) & ~drop
+            e = jnp.where(ok, e, E)
+            tn = tn.at[b, e].add(1.0, mode="drop")
+            ts = ts.at[b, e].add(pend.ire[lane, d], mode="drop")
+        if vn is not None:
+            vn = vn.at[b, row].add(-1, mode="drop")
+            vc = vc.at[b, row, act].add(-1, mode="drop")
+        return nv, cv, val, tn, ts, vn, vc
+
+    def lane_paths(lane, arr):
+        return jax.lax.while_loop(
+            lambda x: x[0] < pend.length[lane],
+            lambda x: (x[0] + 1, entry(lane, x[0], x[1])), (jnp.int32(0), arr))[1]
+
+    return jax.lax.fori_loop(0, eng.LW, lane_paths, arrays)
 
 
-def apply(eng, ts, table, pend: Pending, head_only=False):
-    """Apply the pending node insertions and backups (the first HEAD path entries if
-    ``head_only``), and remove the backed-up lanes' virtual visits. Returns (ts, table)."""
-    hi = min(eng.D, HEAD) if head_only else eng.D
-    b = jax.tree.map(lambda x: x[:, :hi], pend.backup)
-    bidx = jnp.broadcast_to(eng.tree_of[:, None], b.rows.shape)
+def apply(eng, ts, table, pend: Pending, lanes):
+    """Apply the pending node insertions and backups (paths read from ``lanes``), and
+    remove the backed-up lanes' virtual visits. Returns (ts, table)."""
     t = ts.trees
     # Node insertions of the previous step: written here, at the start of the next step,
     # because a scatter into the hash table in the step that also probes it makes XLA
@@ -59,15 +96,15 @@ def apply(eng, ts, table, pend: Pending, head_only=False):
         hash_keys=t.hash_keys.at[eng.tree_of, slot].set(pend.key, mode="drop"),
         hash_vals=t.hash_vals.at[eng.tree_of, slot].set(pend.node, mode="drop")),
         t, pend.slot, none)
-    # Doubled (cost model): the same scatters again with every row and entry dropped.
-    drop = (jnp.full_like(b.rows, eng.capacity),
-            None if b.entries is None else jnp.full_like(b.entries, eng.n_entries))
-    t, table = phases.scatter(
-        "backup", lambda tt, ix: add_backup(*tt, b.replace(rows=ix[0], entries=ix[1]),
-                                            at=(bidx,)),
-        (t, table), (b.rows, b.entries), drop)
-    ts = ts.replace(trees=t)
-    if eng.W > 1:
-        ts = ts.replace(vl_node=ts.vl_node.at[bidx, b.rows].add(-1, mode="drop"),
-                        vl_child=ts.vl_child.at[bidx, b.rows, b.actions].add(-1, mode="drop"))
-    return ts, table
+    ire, wave = eng.cfg.use_ire, eng.W > 1
+    arrays = (t.node_visits, t.child_visits, t.child_value,
+              table[0] if ire else None, table[1] if ire else None,
+              ts.vl_node if wave else None, ts.vl_child if wave else None)
+    # Doubled (cost model): the same loops again with every update dropped.
+    nv, cv, val, tn, tsum, vn, vc = phases.scatter(
+        "backup", lambda arr, drop: _add_paths(eng, arr, lanes, pend, drop), arrays,
+        jnp.bool_(False), jnp.bool_(True))
+    ts = ts.replace(trees=t.replace(node_visits=nv, child_visits=cv, child_value=val))
+    if wave:
+        ts = ts.replace(vl_node=vn, vl_child=vc)
+    return ts, ((tn, tsum) if ire else table)

@@ -99,29 +99,22 @@ class Engine(SearchSetup):
         """Step the lanes until ``stop(lanes)``; every backup applied on return.
         Returns (ts, lanes, d1, table).
 
-        Two nested loops and no ``cond``: a ``lax.cond`` that passes the tree through
-        one branch makes XLA copy the whole tree every iteration. The inner loop applies
-        head-only backups and exits early on a long path; the outer one applies it in
-        full. belief, count, keys (per tree) and params (per lane) are loop-invariant."""
-        def inner(s: LoopState):
+        One loop and no ``cond``: a ``lax.cond`` that passes the tree through one branch
+        makes XLA copy the whole tree every iteration. belief, count, keys (per tree) and
+        params (per lane) are loop-invariant."""
+        def body(s: LoopState):
             # The previous iteration's backups land first, so this iteration's reads see
             # them (the sequential order) and the scatters can update the tree in place.
-            ts, table = lane_backup.apply(self, s.trees, s.table, s.pend, head_only=True)
+            ts, table = lane_backup.apply(self, s.trees, s.table, s.pend, s.lanes)
             ts, lanes, d1, pend = tree_step(self, ts, s.lanes, s.d1, params, keys, belief,
                                             count)
             return LoopState(trees=ts, lanes=lanes, d1=d1, table=table, pend=pend)
 
-        def outer(s: LoopState):
-            s = jax.lax.while_loop(
-                lambda s: ~stop(s.lanes) & ~lane_backup.long_pending(self, s.pend), inner, s)
-            ts, table = lane_backup.apply(self, s.trees, s.table, s.pend)
-            return s.replace(trees=ts, table=table,
-                             pend=lane_backup.no_pending(self, s.lanes))
-
-        s = jax.lax.while_loop(lambda s: ~stop(s.lanes), outer, LoopState(
+        s = jax.lax.while_loop(lambda s: ~stop(s.lanes), body, LoopState(
             trees=ts, lanes=lanes, d1=d1, table=table,
             pend=lane_backup.no_pending(self, lanes)))
-        return s.trees, s.lanes, s.d1, s.table
+        ts, table = lane_backup.apply(self, s.trees, s.table, s.pend, s.lanes)
+        return ts, s.lanes, s.d1, table
 
 
 def search_lanes(domain, cfg, knobs, params, keys, belief, count, table, active):

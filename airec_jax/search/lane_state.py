@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from airec_jax.search import tree as tree_lib
-from airec_jax.search.search_core import Backup, D1Record, sim_start
+from airec_jax.search.search_core import D1Record, sim_start
 from airec_jax.search.tree import ROOT
 
 PATH_FIELDS = ("path_node", "path_action", "path_prefix", "path_reward")
@@ -58,13 +58,20 @@ class TreeSet:
 
 @chex.dataclass(frozen=True)
 class Pending:
-    """What the lanes' last step left to write into the trees before they are read again.
+    """What the lanes' last step left to write into the trees before they are read again
+    (:mod:`airec_jax.search.lane_backup`); the paths themselves stay in the lanes.
 
-    backup: the Backup of each lane whose simulation ended ([lanes, D]; rows = capacity
-      for the others).
+    length: int32[lanes]  tree steps of the simulation that ended (0: nothing to back up).
+    total: float32[lanes]  its discounted return from the root (G_t = (total - prefix_t)
+      / g_t).
+    ire: float32[lanes, D]  the IRE returns F_t of its tree steps, or None without IRE.
+    last_ok: bool[lanes]  its last tree step updates its IRE entry (not terminal), or None.
     slot, key, node: int32[lanes]  the node each lane inserts (slot = hash slots: none).
     """
-    backup: Backup
+    length: chex.Array
+    total: chex.Array
+    ire: chex.Array | None
+    last_ok: chex.Array | None
     slot: chex.Array
     key: chex.Array
     node: chex.Array
@@ -73,7 +80,7 @@ class Pending:
 @chex.dataclass(frozen=True)
 class LoopState:
     """The carry of the lane search loop: trees, lanes, the depth-1 record [B, N], the
-    IRE tables [B, E] and the pending backups."""
+    IRE tables [B, E] and the pending backups (whose paths are the lanes')."""
     trees: TreeSet
     lanes: Lane
     d1: D1Record

@@ -42,6 +42,14 @@ bool roll(Sim& Simulator, int& state, int action, int& observation, double& rewa
     return terminal;
 }
 """
+EXPERIMENT_CPP = """struct M { int SelectAction() { return 0; } };
+int search() {
+    M m;
+    M* mcts = &m;
+        int action = mcts->SelectAction(); ///MCTS search
+        return action;
+}
+"""
 MAIN_CPP = """#include "assembly_worker.h"
 int main() { ASSEMBLY_PARAMS p; p.ASSEMBLY_INCORAP(); return p.needsGlue.size() == 2 ? 0 : 1; }
 """
@@ -52,7 +60,8 @@ def fake_rageplan(root, main=MAIN_CPP):
     for f in pc.REQUIRED_FILES:
         with open(os.path.join(root, f), "w") as fh:
             fh.write({"assembly_worker.h": WORKER_H, "assembly_robot.cpp": ROBOT_CPP,
-                      "mcts.cpp": MCTS_CPP, "main.cpp": main}.get(f, "// stand-in\n"))
+                      "mcts.cpp": MCTS_CPP, "experiment.cpp": EXPERIMENT_CPP,
+                      "main.cpp": main}.get(f, "// stand-in\n"))
     with open(os.path.join(root, "mcts.h"), "w") as fh:
         fh.write("#pragma once\n")
     return root
@@ -122,7 +131,8 @@ def test_cpp_configuration():
 
 def test_patches(tmp_path):
     src = fake_rageplan(str(tmp_path / "rp"))
-    assert pc.apply_patches(src) == ["glue", "q27", "steps", "steps_tree", "steps_rollout"]
+    assert pc.apply_patches(src) == ["glue", "q27", "steps", "steps_tree", "steps_rollout",
+                                     "steps_search"]
     assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
     assert "state->po_truck.clear();" in open(os.path.join(src, "assembly_robot.cpp")).read()
     mcts = open(os.path.join(src, "mcts.cpp")).read()
@@ -181,7 +191,7 @@ def test_parse_cpp_output():
 
 @pytest.mark.skipif(not HAVE_GXX, reason="needs g++")
 def test_step_count_patch_compiles_and_reports(tmp_path):
-    """The patched counters run in a real program: two tree and one rollout step counted,
+    """The patched counters run in a real program: two tree steps, one rollout step and three searches counted,
     reported on stderr at exit, parsed back."""
     src = fake_rageplan(str(tmp_path / "rp"))
     pc.apply_patches(src)
@@ -190,13 +200,16 @@ def test_step_count_patch_compiles_and_reports(tmp_path):
                  'bool Sim::Step(int& s, int a, int& o, double& r) const { return false; }\n'
                  'bool tree(Sim&, int&, int, int&, double&);\n'
                  'bool roll(Sim&, int&, int, int&, double&);\n'
+                 'int search();\n'
                  'int main() { Sim m; int s = 0, o = 0; double r = 0;\n'
-                 '  tree(m, s, 0, o, r); tree(m, s, 0, o, r); roll(m, s, 0, o, r); }\n')
+                 '  tree(m, s, 0, o, r); tree(m, s, 0, o, r); roll(m, s, 0, o, r);\n'
+                 '  search(); search(); search(); }\n')
     exe = str(tmp_path / "a.out")
-    cpp = [os.path.join(src, f) for f in ("main.cpp", "mcts.cpp")]
+    cpp = [os.path.join(src, f) for f in ("main.cpp", "mcts.cpp", "experiment.cpp")]
     subprocess.run([os.environ.get("CXX", "g++"), "-O1", "-o", exe, *cpp], check=True)
     res = subprocess.run([exe], capture_output=True, text=True, timeout=60)
-    assert pc.parse_step_counts(res.stderr) == {"tree_steps": 2, "rollout_steps": 1}
+    assert pc.parse_step_counts(res.stderr) == {"tree_steps": 2, "rollout_steps": 1,
+                                                "searches": 3}
     assert pc.parse_step_counts("no such line\n") == {}
 
 
