@@ -56,7 +56,7 @@ import subprocess
 # Files of the rageplan folder that identify it and that the build needs.
 REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
                   "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h")
-PATCH_VERSION = "2"          # bump when PATCHES change, so old cached builds are not reused
+PATCH_VERSION = "3"          # bump when PATCHES change, so old cached builds are not reused
 CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
 EXE_NAME = "rageplan"
 CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)

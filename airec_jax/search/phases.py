@@ -3,9 +3,9 @@
 On a CPU our programs run every loop as one compiled kernel (:mod:`airec_jax.xla.xla_flags`),
 so a profiler sees one call and cannot say where the time inside a lane step goes. The
 cost model measures it by *doubling*: a program traced with a phase in :data:`DOUBLED`
-runs that phase twice, the second time on inputs hidden behind an optimisation barrier
-(so XLA can neither reuse the first result nor drop the second), and keeps the first
-result. The episodes stay bit-identical, every loop runs the same iterations, and the
+runs that phase twice, the second time on its small inputs hidden behind an optimisation
+barrier (so XLA can neither reuse the first result nor drop the second), and keeps the
+first result. The episodes stay bit-identical, every loop runs the same iterations, and the
 extra wall time is the marginal cost of the phase.
 
 Phases that write into big arrays in place (backups, hash insertions, path and depth-1
@@ -38,12 +38,23 @@ def set_doubled(names) -> None:
     DOUBLED = frozenset(names)
 
 
+# Arguments at most this big go behind the barrier; bigger ones (trees, hash tables,
+# beliefs) are passed as they are: a barrier makes XLA materialise what goes through it,
+# and copying a tree per iteration would be counted as the phase's cost.
+BARRIER_MAX_ELEMENTS = 1 << 12
+
+
+def _hide(x):
+    small = getattr(x, "size", 0) <= BARRIER_MAX_ELEMENTS
+    return jax.lax.optimization_barrier(x) if small else x
+
+
 def run(name, fn, *args):
     """``fn(*args)``; computed twice (the second result discarded) if ``name`` is doubled."""
     out = fn(*args)
     if name not in DOUBLED:
         return out
-    again = fn(*jax.lax.optimization_barrier(args))
+    again = fn(*jax.tree.map(_hide, args))
     out, _ = jax.lax.optimization_barrier((out, again))
     return out
 
