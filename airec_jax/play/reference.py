@@ -7,8 +7,9 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
 
-from airec_jax.search import search as search_lib
+from airec_jax.search import search as search_lib, tree as tree_lib
 from airec_jax.xla import xla_options
 from airec_jax.config import PlannerConfig
 from airec_jax.play.episode import (EpisodeResult, init_carry, real_step, real_step_keys,
@@ -23,6 +24,13 @@ def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult
         keys = real_step_keys(k_steps, c.t)
         out = search_lib.search(domain, cfg, knobs, params, keys[0], c.belief,
                                 search_count(c), c.table)
+        # Once the belief has emptied the fast runners search no more (the fallback acts
+        # without a tree): the step sees an empty tree and the IRE table as it was, so
+        # its records (root visits, Q) are those of no search, as theirs are.
+        empty = tree_lib.empty_tree(out.tree.node_visits.shape[0], domain.num_actions)
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(c.fallback, b, a),
+                                             new, old)
+        out = out.replace(tree=keep(out.tree, empty), table=keep(out.table, c.table))
         return real_step(domain, cfg, knobs, params, c, keys, out)
 
     T = domain.max_steps

@@ -8,13 +8,13 @@ few real ones, and was a quarter of a search step (``scripts/step_cost.py``). He
 backups are a loop over the lanes with a nested loop over each ended lane's path: only
 the path entries that exist are visited, each with one-element updates.
 
-The pending record keeps per lane only the path length and the discounted total of its
-return; the path itself is read from the lane (its path arrays survive the start of the
-lane's next simulation until its first tree step, which comes after the backup). The
-returns are the reference search's (:func:`airec_jax.search.search_core.path_returns`,
-the same float operations entry by entry), and the entries are added in the order a
-[lanes, depth] scatter adds them (lane by lane, the path from the root), so sums that
-two lanes of a tree add to the same node (wave-parallel search) are bit-identical too.
+The pending record keeps per lane the path length and the returns (computed as the
+reference search computes them, vectorised: :func:`airec_jax.search.search_core.path_returns`);
+the path's nodes and actions are read from the lane (its path arrays survive the start of
+the lane's next simulation until its first tree step, which comes after the backup). The
+entries are added in the order a [lanes, depth] scatter adds them (lane by lane, the path
+from the root), so sums that two lanes of a tree add to the same node (wave-parallel
+search) are bit-identical too.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from airec_jax.search import phases
 from airec_jax.search.lane_state import Pending
-from airec_jax.search.search_core import discounted_suffix
+from airec_jax.search.search_core import discounted_suffix, path_returns
 
 
 def pending(eng, lanes, ends, slot, key, node) -> Pending:
@@ -34,14 +34,18 @@ def pending(eng, lanes, ends, slot, key, node) -> Pending:
     # terminal step or at the depth cap, with tail 0.
     tail = jnp.where(lanes.in_tree, 0.0, lanes.ret)
     length = jnp.where(ends, lanes.tree_len, 0)
-    # path_returns' total: acc + g_length tail (G_t = (total - prefix_t) / g_t).
-    total = lanes.acc + eng.g[lanes.tree_len] * tail
+    # The returns G_t of every path entry, by the reference's own vectorised rule: the
+    # same expression computed entry by entry in the loop can round differently (XLA
+    # contracts a multiply-add in one fusion and not in another), and one ulp in a
+    # node's value is enough to change a later UCB choice.
+    returns = jax.vmap(lambda p, a, n, t: path_returns(p, a, n, t, eng.g))(
+        lanes.path_prefix, lanes.acc, lanes.tree_len, tail)
     ire = last_ok = None
     if eng.cfg.use_ire:
         ire = jax.vmap(lambda r, n: discounted_suffix(r, n, eng.gf))(lanes.path_reward, length)
         # A terminal last tree step passes its reward up but updates no entry.
         last_ok = ~(lanes.term & (lanes.tree_len == lanes.depth))
-    return Pending(length=length, total=total, ire=ire, last_ok=last_ok, slot=slot, key=key,
+    return Pending(length=length, returns=returns, ire=ire, last_ok=last_ok, slot=slot, key=key,
                    node=node)
 
 
@@ -61,7 +65,7 @@ def _add_paths(eng, arrays, lanes, pend: Pending, drop):
         b = eng.tree_of[lane]
         row = jnp.where(drop, M, lanes.path_node[lane, d])
         act = lanes.path_action[lane, d]
-        g = (pend.total[lane] - lanes.path_prefix[lane, d]) / eng.g[d]
+        g = pend.returns[lane, d]
         nv = nv.at[b, row].add(1, mode="drop")
         cv = cv.at[b, row, act].add(1, mode="drop")
         val = val.at[b, row, act].add(g, mode="drop")

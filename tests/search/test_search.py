@@ -12,6 +12,7 @@ from airec_jax.play import belief as belief_lib
 from airec_jax.search import capacity, relevance, search, tree as tree_lib
 from airec_jax.config import PlannerConfig, make_knobs
 from airec_jax.play.batch import batch_keys, run_batch
+from airec_jax.play.episode import EpisodeResult
 from airec_jax.play.lockstep import run_batch_lockstep
 from airec_jax.play.reference import run_batch_reference
 from airec_jax.play.runner import batched_params
@@ -155,8 +156,10 @@ def test_episode_determinism_in_any_batch():
     assert not np.array_equal(np.asarray(other.actions), np.asarray(batch.actions))
 
 
-_EQ_FIELDS = ("discounted_return", "undiscounted_return", "actions", "observations",
-              "rewards", "activity", "steps", "terminal", "belief_empty")
+# Every field of the episode result, the per-step records (root visits, Q, belief sizes,
+# intention readout) included; the reference plays a fallback step without a search, as
+# the fast runners do.
+_EQ_FIELDS = tuple(EpisodeResult.__dataclass_fields__)
 _slow = pytest.mark.slow
 
 
@@ -252,3 +255,23 @@ def test_tiger_listens_first_and_wins_on_average():
     assert np.all(acts[:, 0] == 0), "the first action must be listen"
     ret = np.asarray(res.discounted_return, np.float64)
     assert ret.mean() > 0, (ret.mean(), ret.std() / np.sqrt(len(ret)))
+
+
+@_slow
+def test_assembly_8192_equals_reference():
+    """Long Assembly searches, where one ulp in a backed-up return changes a later UCB
+    choice: a backup that computed G_t entry by entry (the same expression, rounded
+    differently once XLA contracted a multiply-add) changed episode 0's return from
+    -9.83 to -11.82 here; the lane engine must back up the reference's own returns.
+    The batch `airec run --domain assembly --sims 8192 --episodes 2` plays."""
+    from airec_jax.cli.args import Parser, add_cell_args, bucket_batch
+    from airec_jax.play import stream
+    ap = Parser(prog="t")
+    add_cell_args(ap)
+    dom, cfg, knobs, keys, p, lanes, group = bucket_batch(ap.parse_args(
+        ["--domain", "assembly", "--sims", "8192", "--episodes", "2"]))
+    fast = stream.run_stream(dom, cfg, keys, p, knobs, lanes, group)
+    ref = run_batch_reference(dom, cfg, keys, p, knobs)
+    for field in _EQ_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                      np.asarray(getattr(ref, field)), err_msg=field)
