@@ -4,9 +4,10 @@
 A scatter on a CPU costs per update, dropped or not, and most lanes do not end a
 simulation in a given step (a Maintenance simulation is about 4 steps long), so a
 [lanes, depth] scatter of masked paths did 8 x 16 updates per array and iteration for the
-few real ones, and was a quarter of a search step (``scripts/step_cost.py``). Here the
-backups are a loop over the lanes with a nested loop over each ended lane's path: only
-the path entries that exist are visited, each with one-element updates.
+few real ones. Here the backups are a loop over the lanes with a nested loop over each
+ended lane's path: only the path entries that exist are visited, each with one-element
+updates (1.23x on Maintenance POMCP and 1.17x on RAGE at 1024 sims against the masked
+scatters, ``scripts/ab_worktrees.py``, outputs identical).
 
 The pending record keeps per lane the path length and the returns (computed as the
 reference search computes them, vectorised: :func:`airec_jax.search.search_core.path_returns`);

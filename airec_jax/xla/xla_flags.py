@@ -3,8 +3,9 @@
 XLA's CPU runtime runs a program as a sequence of *thunks* (one per fusion, copy, loop),
 dispatched one at a time. A scatter is lowered to a while loop over its updates, so each
 update is a few more thunks, and our lane loop does little work per thunk: at 8 lanes
-the head-only backups alone are 3 scatters x 128 updates x ~4 thunks each iteration, and
-the per-thunk dispatch, not arithmetic, set the time of a search step. XLA hoists a while
+the backups (then [lanes, 16] masked scatters) alone were 3 scatters x 128 updates x ~4
+thunks each iteration, and the per-thunk dispatch, not arithmetic, set the time of a
+search step. XLA hoists a while
 loop whose bytes accessed are below ``xla_cpu_small_while_loop_byte_threshold`` (default
 1024 bytes) into a "small call": one function, emitted in full, with no dispatch inside.
 :data:`THRESHOLD` makes every loop of our programs small (the lane loop, its backups, the
