@@ -45,18 +45,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from airec_jax.bench import peer_cpp as pc  # noqa: E402
 from airec_jax.cli.args import Parser, add_cell_args, bucket_batch, fail, int_arg  # noqa: E402
 from airec_jax.io import write_json_atomic  # noqa: E402
-from airec_jax.play import stream  # noqa: E402
-from airec_jax.play.episode import (init_carry, real_step, real_step_keys, result,  # noqa: E402
-                                    search_count)
-from airec_jax.search import phases, search as search_lib, tree as tree_lib  # noqa: E402
-from airec_jax.search.search_core import (  # noqa: E402
-    D1Record, SearchSetup, add_backup, backup_of, rollout_step, sim_start)
+from airec_jax.play import reference, stream  # noqa: E402
+from airec_jax.search import phases  # noqa: E402
 from airec_jax.xla import xla_options  # noqa: E402
 
 DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
@@ -67,53 +62,11 @@ EPISODES = {"maintenance": 20, "assembly": 5}     # about 10 s per run and cell
 
 # ------------------------------------------------------------------ counting the steps
 
-def _counting_search(domain, cfg, knobs, params, key, belief, count, table):
-    """search.search with counters: (SearchOutput, int32[2] tree and rollout steps)."""
-    setup = SearchSetup(domain, cfg, knobs)
-    D = setup.D
-
-    def one_sim(i, carry):
-        tree, d1, table, steps = carry
-        idx, k_sim = sim_start(key, i, count)
-        c = search_lib._descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D,
-                                setup.g)
-        x = jax.lax.while_loop(
-            lambda x: (x[1] < D) & ~x[2],
-            lambda x: rollout_step(domain, cfg, knobs, params, k_sim, x[0], x[1], x[3], x[4]),
-            (c["state"], c["depth"], jnp.bool_(False), jnp.float32(0.0), jnp.float32(1.0)))
-        tail = jnp.where(c["term"], 0.0, x[3])
-        tree, table = add_backup(tree, table, backup_of(setup, c, c["depth"], tail, c["term"]))
-        tree = tree_lib.insert(tree, c["create"], c["slot"], c["key"])
-        n = jnp.stack([c["depth"], jnp.where(c["term"], 0, x[1] - c["depth"])])
-        return tree, d1.write((i,), c), table, steps + n
-
-    init = (tree_lib.empty_tree(setup.capacity, domain.num_actions),
-            D1Record.zeros((setup.N_cap,), domain.state_size), table, jnp.zeros(2, jnp.int32))
-    tree, d1, table, steps = jax.lax.fori_loop(0, setup.N, one_sim, init)
-    return d1.output(tree, table), steps
-
-
 def count_steps(dom, cfg, knobs, keys, params):
     """(EpisodeResult, int64[E, 2] tree and rollout steps per episode) of the reference
-    runner with counters; the streaming runner searches only outside the fallback."""
-    T = dom.max_steps
-
-    def episode(key, p):
-        c0, k_steps = init_carry(dom, cfg, key, p, knobs)
-
-        def body(x):
-            c, steps = x
-            ks = real_step_keys(k_steps, c.t)
-            out, n = _counting_search(dom, cfg, knobs, p, ks[0], c.belief, search_count(c),
-                                      c.table)
-            return (real_step(dom, cfg, knobs, p, c, ks, out),
-                    steps.at[c.t].set(jnp.where(c.fallback, 0, n)))
-
-        c, steps = jax.lax.while_loop(lambda x: (x[0].t < T) & ~x[0].done, body,
-                                      (c0, jnp.zeros((T, 2), jnp.int32)))
-        return result(c), steps
-
-    res, steps = xla_options.jit(jax.vmap(episode))(keys, params)
+    runner with its step counters (:func:`airec_jax.play.reference.run_episode_counted`)."""
+    res, steps = xla_options.jit(jax.vmap(
+        lambda k, p: reference.run_episode_counted(dom, cfg, k, p, knobs)))(keys, params)
     return res, np.asarray(steps, np.int64).sum(axis=1)
 
 

@@ -18,12 +18,20 @@ from airec_jax.play.episode import (EpisodeResult, init_carry, real_step, real_s
 
 def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult:
     """One episode with the sequential reference search (vmap it for a batch)."""
-    c0, k_steps = init_carry(domain, cfg, key, params, knobs)
+    return run_episode_counted(domain, cfg, key, params, knobs)[0]
 
-    def body(c):
+
+def run_episode_counted(domain, cfg: PlannerConfig, key, params, knobs):
+    """:func:`run_episode` and its simulated steps: (EpisodeResult, int32[T, 2] tree and
+    rollout steps of each real step's search; 0 where the fast runners do not search)."""
+    c0, k_steps = init_carry(domain, cfg, key, params, knobs)
+    T = domain.max_steps
+
+    def body(x):
+        c, steps = x
         keys = real_step_keys(k_steps, c.t)
-        out = search_lib.search(domain, cfg, knobs, params, keys[0], c.belief,
-                                search_count(c), c.table)
+        out, n = search_lib.search_counted(domain, cfg, knobs, params, keys[0], c.belief,
+                                           search_count(c), c.table)
         # Once the belief has emptied the fast runners search no more (the fallback acts
         # without a tree): the step sees an empty tree and the IRE table as it was, so
         # its records (root visits, Q) are those of no search, as theirs are.
@@ -31,10 +39,12 @@ def run_episode(domain, cfg: PlannerConfig, key, params, knobs) -> EpisodeResult
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(c.fallback, b, a),
                                              new, old)
         out = out.replace(tree=keep(out.tree, empty), table=keep(out.table, c.table))
-        return real_step(domain, cfg, knobs, params, c, keys, out)
+        return (real_step(domain, cfg, knobs, params, c, keys, out),
+                steps.at[c.t].set(jnp.where(c.fallback, 0, n)))
 
-    T = domain.max_steps
-    return result(jax.lax.while_loop(lambda c: (c.t < T) & ~c.done, body, c0))
+    c, steps = jax.lax.while_loop(lambda x: (x[0].t < T) & ~x[0].done, body,
+                                  (c0, jnp.zeros((T, 2), jnp.int32)))
+    return result(c), steps
 
 
 @functools.partial(xla_options.jit, static_argnums=(0, 1))

@@ -71,9 +71,8 @@ def _descend(domain, cfg, knobs, params, tree, sim_key, state, depth_cap, g):
     return jax.lax.while_loop(lambda c: ~c["stop"], body, init)
 
 
-def rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
-    """Discounted (shaped) return of the rollout policy from ``state`` at ``depth``: runs
-    while depth < D and no terminal step occurred. float32[]."""
+def _rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
+    """(return, final depth) of :func:`rollout`."""
     def cond(c):
         return (c[1] < depth_cap) & ~c[2]
 
@@ -82,7 +81,38 @@ def rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
         return rollout_step(domain, cfg, knobs, params, sim_key, s, d, ret, disc)
 
     init = (state, depth, jnp.bool_(False), jnp.float32(0.0), jnp.float32(1.0))
-    return jax.lax.while_loop(cond, body, init)[3]
+    c = jax.lax.while_loop(cond, body, init)
+    return c[3], c[1]
+
+
+def rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap):
+    """Discounted (shaped) return of the rollout policy from ``state`` at ``depth``: runs
+    while depth < D and no terminal step occurred. float32[]."""
+    return _rollout(domain, cfg, knobs, params, sim_key, state, depth, depth_cap)[0]
+
+
+def search_counted(domain, cfg, knobs, params, key, belief, count, table):
+    """:func:`search`, and the simulated steps it took: (SearchOutput, int32[2] tree steps
+    and rollout steps), for the cost model (``scripts/step_cost.py``)."""
+    setup = SearchSetup(domain, cfg, knobs)
+    N, D = setup.N, setup.D
+
+    def one_sim(i, carry):
+        tree, d1, table, steps = carry
+        idx, k_sim = sim_start(key, i, count)
+        c = _descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D, setup.g)
+        ret, end = _rollout(domain, cfg, knobs, params, k_sim, c["state"], c["depth"], D)
+        tail = jnp.where(c["term"], 0.0, ret)
+        tree, table = add_backup(tree, table, backup_of(setup, c, c["depth"], tail, c["term"]))
+        tree = tree_lib.insert(tree, c["create"], c["slot"], c["key"])
+        # A terminal tree step ends the simulation: no rollout step is taken.
+        n = jnp.stack([c["depth"], jnp.where(c["term"], 0, end - c["depth"])])
+        return tree, d1.write((i,), c), table, steps + n
+
+    init = (tree_lib.empty_tree(setup.capacity, domain.num_actions),
+            D1Record.zeros((setup.N_cap,), domain.state_size), table, jnp.zeros(2, jnp.int32))
+    tree, d1, table, steps = jax.lax.fori_loop(0, N, one_sim, init)
+    return d1.output(tree, table), steps
 
 
 def search(domain, cfg, knobs, params, key, belief, count, table):
@@ -91,20 +121,4 @@ def search(domain, cfg, knobs, params, key, belief, count, table):
     belief: int32[C, S] particles, the first ``count`` valid (count >= 1).
     table: IRE feature table (n, S), each float32[E] (updated only when cfg.use_ire).
     """
-    setup = SearchSetup(domain, cfg, knobs)
-    N, D = setup.N, setup.D
-
-    def one_sim(i, carry):
-        tree, d1, table = carry
-        idx, k_sim = sim_start(key, i, count)
-        c = _descend(domain, cfg, knobs, params, tree, k_sim, belief[idx], D, setup.g)
-        tail = jnp.where(c["term"], 0.0,
-                         rollout(domain, cfg, knobs, params, k_sim, c["state"], c["depth"], D))
-        tree, table = add_backup(tree, table, backup_of(setup, c, c["depth"], tail, c["term"]))
-        tree = tree_lib.insert(tree, c["create"], c["slot"], c["key"])
-        return tree, d1.write((i,), c), table
-
-    init = (tree_lib.empty_tree(setup.capacity, domain.num_actions),
-            D1Record.zeros((setup.N_cap,), domain.state_size), table)
-    tree, d1, table = jax.lax.fori_loop(0, N, one_sim, init)
-    return d1.output(tree, table)
+    return search_counted(domain, cfg, knobs, params, key, belief, count, table)[0]
