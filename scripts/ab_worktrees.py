@@ -7,7 +7,9 @@
 This machine's speed drifts by 1.5x over minutes, so two timings taken minutes apart say
 little about a change. Here each checkout gets its own worker process (one JAX CPU device,
 the cell compiled once, as ``airec run`` plays it); the driver then asks them for one
-timed run each in turn, ``--rounds`` times, and prints both fastest times and their ratio.
+timed run each in turn, ``--rounds`` times, and prints both fastest times and their ratio,
+by wall time and by each worker's CPU time (the steadier figure when other work shares the
+core: a worker's CPU time does not count the time it waits for the core).
 Every run's discounted returns are compared across the two: a change that is meant to
 keep results bit-identical is checked at the same time (exit 1 if they differ).
 """
@@ -41,11 +43,11 @@ def worker(directory, argv):
     for line in sys.stdin:
         if line.strip() != "run":
             break
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = jax.block_until_ready(run(keys, params, knobs))
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         digest = hashlib.sha256(np.asarray(out.discounted_return).tobytes()).hexdigest()[:16]
-        print(f"{wall} {digest}", flush=True)
+        print(f"{wall} {cpu} {digest}", flush=True)
 
 
 def main():
@@ -73,22 +75,25 @@ def main():
         if p.stdout.readline().strip() != "ready":
             sys.exit(f"ab_worktrees: the {side} worker failed to start")
         workers[side] = p
-    walls, digests = {"old": [], "new": []}, set()
+    walls, cpus, digests = {"old": [], "new": []}, {"old": [], "new": []}, set()
     for r in range(args.rounds):
         for side, p in workers.items():
             p.stdin.write("run\n")
             p.stdin.flush()
-            wall, digest = p.stdout.readline().split()
+            wall, cpu, digest = p.stdout.readline().split()
             walls[side].append(float(wall))
+            cpus[side].append(float(cpu))
             digests.add(digest)
-        print(f"round {r + 1}: old {walls['old'][-1]:.3f} s, new {walls['new'][-1]:.3f} s",
-              flush=True)
+        print(f"round {r + 1}: old {walls['old'][-1]:.3f} s (CPU {cpus['old'][-1]:.3f}), "
+              f"new {walls['new'][-1]:.3f} s (CPU {cpus['new'][-1]:.3f})", flush=True)
     for p in workers.values():
         p.stdin.close()
         p.wait()
     old, new = min(walls["old"]), min(walls["new"])
+    c_old, c_new = min(cpus["old"]), min(cpus["new"])
     print(f"{' '.join(cell)}: fastest of {args.rounds} interleaved rounds: old {old:.3f} s, "
-          f"new {new:.3f} s, old / new {old / new:.2f}; outputs "
+          f"new {new:.3f} s, old / new {old / new:.2f}; CPU old {c_old:.3f} s, new "
+          f"{c_new:.3f} s, old / new {c_old / c_new:.2f}; outputs "
           + ("identical" if len(digests) == 1 else "DIFFER"))
     sys.exit(0 if len(digests) == 1 else 1)
 

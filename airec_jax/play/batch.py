@@ -93,7 +93,7 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
     per_dev = padded // n
     lanes = (stream.default_lanes(per_dev, devices[0].platform) if lanes is None
              else min(lanes, per_dev))
-    group = stream.default_group(lanes)
+    group = stream.default_group(lanes, devices[0].platform)
     pk, pp = _pad(keys, params, padded)
     exec_cfg, exec_knobs = capacity.shared(domain, cfg, knobs)
     budget = {k: v for k, v in exec_knobs.items() if k not in knobs}

@@ -44,6 +44,7 @@ class StreamState:
     step_keys: [L, 6] keys of its current real step; k_steps: [L] its step-key root.
     episode: int32[L]  its episode index (E: idle).
     next_episode: int32  the head of the queue.  results: EpisodeResult [E].
+    reset: int32[K]  trees to empty before the search goes on (L: none), see _real_steps.
     """
     trees: TreeSet
     lanes: Lane
@@ -55,6 +56,7 @@ class StreamState:
     params: Any
     next_episode: chex.Array
     results: EpisodeResult
+    reset: chex.Array
 
 
 def default_lanes(episodes: int, platform: str | None = None) -> int:
@@ -69,14 +71,32 @@ def default_lanes(episodes: int, platform: str | None = None) -> int:
     return max(1, min(episodes, cap))
 
 
-def default_group(lanes: int) -> int:
-    """Real steps per loop iteration: lanes rarely finish a search in the same iteration,
-    so a small group suffices; a finished lane beyond the group waits one iteration."""
-    return max(1, min(lanes, 4))
+def default_group(lanes: int, platform: str | None = None) -> int:
+    """Real steps per outer iteration (K). The real step is vmapped over K trees, masked,
+    so each outer iteration pays for K real steps however many trees finished; a finished
+    tree beyond the group costs nothing but one more outer iteration (the search loop
+    then stops at once, its condition already true). On a CPU that makes K = 1 the
+    fastest: Maintenance medium POMCP 1024 sims, 100 episodes on 8 lanes, K = 1 took
+    0.84x the CPU time of K = 4 (0.74x the wall time), episodes identical
+    (``scripts/real_step_group.py --pairs 8x4,8x1``, fastest of 3, a shared core). An
+    accelerator runs the K real steps side by side, and many trees finish together
+    there (one lane per episode), so it keeps a group of 4."""
+    platform = platform or jax.default_backend()
+    return 1 if platform == "cpu" else max(1, min(lanes, 4))
 
 
 def _take(tree, idx):
     return jax.tree.map(lambda x: x[idx], tree)
+
+
+def _root_view(trees, idx):
+    """Trees ``idx`` of a batched Tree cut down to their root node (node 0): all that the
+    real step reads (:func:`airec_jax.play.episode.real_step`)."""
+    return trees.replace(node_visits=trees.node_visits[idx, :1],
+                         child_visits=trees.child_visits[idx, :1],
+                         child_value=trees.child_value[idx, :1],
+                         hash_keys=trees.hash_keys[idx, :1], hash_vals=trees.hash_vals[idx, :1],
+                         num_nodes=trees.num_nodes[idx])
 
 
 def _put(tree, idx, new):
@@ -108,7 +128,9 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
     ok = idx < L
     gi = jnp.minimum(idx, L - 1)
     ck, pk = _take(s.carry, gi), _take(s.params, gi)
-    out = _take(s.d1, gi).output(_take(s.trees.trees, gi), ck.table)
+    # The real step reads the root's rows only (final action, root visits and Q): a view
+    # of the tree with the root alone, not a gather of K whole trees.
+    out = _take(s.d1, gi).output(_root_view(s.trees.trees, gi), ck.table)
     new = phases.run("real_step", jax.vmap(
         lambda p, ci, k, o, en: real_step(eng.domain, eng.cfg, eng.knobs, p, ci, k, o, en)),
         pk, ck, s.step_keys[gi], out, ok)
@@ -117,9 +139,17 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
     fin = ok & (new.done | (new.t >= T))
     results = _put(s.results, jnp.where(fin, s.episode[gi], E), result(new))
     drawn = s.next_episode + jnp.cumsum(fin) - 1
-    c_new, ks_new, p_new = _init_episodes(eng, keys, params, jnp.minimum(drawn, E - 1))
-    c_next = where_lanes(fin, c_new, new)
-    k_next = jnp.where(fin[:, None], ks_new, s.k_steps[gi])
+
+    def draw(_):
+        c_new, ks_new, p_new = _init_episodes(eng, keys, params, jnp.minimum(drawn, E - 1))
+        return (where_lanes(fin, c_new, new), jnp.where(fin[:, None], ks_new, s.k_steps[gi]),
+                where_lanes(fin, p_new, pk))
+
+    # An initial belief is P draws of the initial state: drawn only in the real steps
+    # that end an episode (one in tens), not for K trees in every one. The branches carry
+    # K episodes' carries, never a tree (a cond that passes the tree copies it).
+    c_next, k_next, p_next = jax.lax.cond(jnp.any(fin), draw,
+                                          lambda _: (new, s.k_steps[gi], pk), None)
     ep_next = jnp.where(fin, jnp.where(drawn < E, drawn, E), s.episode[gi]).astype(jnp.int32)
 
     # The next search starts on a fresh tree (none in the fallback or once idle).
@@ -127,16 +157,19 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
     sk_next, l_next = _start_searches(eng, c_next, k_next, searching)
     W, N = eng.W, eng.N
     lidx = (idx[:, None] * W + jnp.arange(W)[None, :]).reshape(-1)   # >= L*W: dropped
-    ts = s.trees.replace(trees=_put(s.trees.trees, idx, eng.empty_trees(K)),
-                         next_sim=s.trees.next_sim.at[idx].set(
+    # The trees that took their step are emptied at the start of the next iteration
+    # (``reset``), not here: an in-place write after the root reads above made XLA copy
+    # every tree array (twice) in every iteration.
+    ts = s.trees.replace(next_sim=s.trees.next_sim.at[idx].set(
                              jnp.where(searching, W, N).astype(jnp.int32), mode="drop"))
     return s.replace(
         trees=ts, lanes=_put(s.lanes, lidx, l_next), carry=_put(s.carry, idx, c_next),
         step_keys=s.step_keys.at[idx].set(sk_next, mode="drop"),
         k_steps=s.k_steps.at[idx].set(k_next, mode="drop"),
         episode=s.episode.at[idx].set(ep_next, mode="drop"),
-        params=_put(s.params, idx, where_lanes(fin, p_new, pk)),
-        next_episode=s.next_episode + jnp.sum(fin).astype(jnp.int32), results=results)
+        params=_put(s.params, idx, p_next),
+        next_episode=s.next_episode + jnp.sum(fin).astype(jnp.int32), results=results,
+        reset=idx)
 
 
 @functools.partial(xla_options.jit, static_argnums=(0, 1, 5, 6))
@@ -153,17 +186,20 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
     res0 = jax.tree.map(lambda x: jnp.zeros((E,) + x.shape[1:], x.dtype), result(c0))
 
     def body(s: StreamState):
-        # Search until some tree's search is complete (beliefs, keys and params stay
-        # fixed meanwhile), then let up to K such trees take their real step.
+        # Empty the trees of the last real steps, search until some tree's search is
+        # complete (beliefs, keys and params stay fixed meanwhile), then let up to K such
+        # trees take their real step.
         ready = lambda l: jnp.any(eng.tree_done(l) & (s.episode < E))
+        trees = s.trees.replace(trees=_put(s.trees.trees, s.reset, eng.empty_trees(group)))
         ts, lns, d1, table = eng.run(
-            s.trees, s.lanes, s.d1, s.carry.table, lane_search.lane_params(s.params, eng.W),
+            trees, s.lanes, s.d1, s.carry.table, lane_search.lane_params(s.params, eng.W),
             s.step_keys[:, 0], s.carry.belief, search_count(s.carry), ready)
         s = s.replace(trees=ts, lanes=lns, d1=d1, carry=s.carry.replace(table=table))
         return _real_steps(eng, keys, params, group, s)
 
     init = StreamState(trees=eng.fresh(ep0 < E), lanes=lanes0, d1=eng.empty_outs(),
                        carry=c0, step_keys=sk0, k_steps=k_steps0, episode=ep0, params=lp0,
-                       next_episode=jnp.int32(min(L, E)), results=res0)
+                       next_episode=jnp.int32(min(L, E)), results=res0,
+                       reset=jnp.full((group,), L, jnp.int32))
     s = jax.lax.while_loop(lambda s: jnp.any(s.episode < E), body, init)
     return s.results
