@@ -143,7 +143,7 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
     one = lambda x: jnp.asarray(x)[None]
     out = search_lanes(domain, cfg, knobs, jax.tree.map(one, params), one(k_search),
                        one(belief), one(jnp.maximum(count, 1)), jax.tree.map(one, table),
-                       jnp.ones((1,), bool))
+                       jnp.full((1,), cfg.searches))     # random: an empty tree
     out = jax.tree.map(lambda x: x[0], out)
     a = choose_action(domain, cfg, belief, feature_on, k_final, out, params)
     t = out.tree

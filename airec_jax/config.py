@@ -48,14 +48,34 @@ class _PlannerConfigMethods:
         if self.parallel_sims > self.num_simulations:
             raise ConfigError(f"parallel_sims must be at most num_simulations "
                               f"({self.num_simulations}), got {self.parallel_sims}")
+        if not self.searches:
+            # The random baseline builds no tree: nothing to shape, roll out or revise,
+            # and no depth-1 particles for the tree update (runner.build gives it the
+            # rejection update unless told otherwise).
+            if self.belief_update == "tree":
+                raise ConfigError("planner random has no search tree, so it cannot use "
+                                  "belief_update 'tree' (the particles a search stored "
+                                  "at root -> a -> z); use belief_update 'rejection' "
+                                  "(its default for random)")
+            on = [n for n in ("shaping", "pgs_rollout", "ire") if getattr(self, n)]
+            if on:
+                raise ConfigError(f"planner random has no search: {', '.join(on)} "
+                                  "cannot be switched on for it")
+
+    @property
+    def searches(self) -> bool:
+        """Whether the planner searches: False for ``random``, whose real steps take a
+        uniformly random legal action from an empty tree (no simulation at all)."""
+        return self.planner != "random"
 
     @property
     def use_shaping(self) -> bool:
-        return self.planner != "pomcp" if self.shaping is None else self.shaping
+        return self.planner in ("pgs", "rage") if self.shaping is None else self.shaping
 
     @property
     def use_pgs_rollout(self) -> bool:
-        return self.planner != "pomcp" if self.pgs_rollout is None else self.pgs_rollout
+        return (self.planner in ("pgs", "rage") if self.pgs_rollout is None
+                else self.pgs_rollout)
 
     @property
     def use_ire(self) -> bool:

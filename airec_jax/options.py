@@ -23,7 +23,7 @@ import dataclasses
 import math
 from typing import Any, Optional
 
-PLANNERS = ("pomcp", "pgs", "rage")
+PLANNERS = ("pomcp", "pgs", "rage", "random")
 BELIEF_UPDATES = ("tree", "rejection")
 SHAPING_MODES = ("incremental", "exact")
 # The table's cap on sims, for every domain: num_simulations + 1 tree nodes stay below
@@ -182,7 +182,9 @@ def _options(*rows):
 # record's ``knobs`` the traced rows in this order: keep both orders (records compare).
 OPTIONS = _options(
     Option("planner", "choice", "pomcp", "pomcp (uniform rollouts, unshaped), pgs (PGS "
-           "shaping + PGS rollouts) or rage (PGS + IRE)", "grid", choices=PLANNERS),
+           "shaping + PGS rollouts), rage (PGS + IRE) or random (the floor: no search, "
+           "uniform over the legal actions, the rejection belief update)", "grid",
+           choices=PLANNERS),
     Option("sims", "int", 1024, "simulations per real step (N); the tree holds N + 1 "
            "nodes; at most 2^26 - 1, and a domain's key space can cap it lower: "
            "(sims + 1) * actions * observations < 2^31", "grid", field="num_simulations",

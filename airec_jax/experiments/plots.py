@@ -12,6 +12,10 @@
 
 Our values are solid lines with SE error bars; the paper's (paper_results.json) are dashed,
 faded lines in the same colours with a faint SE band. Missing cells are simply not drawn.
+The random baseline (``--planner random``), where the results hold it, is each panel's
+floor: a dotted horizontal line with its SE band when it ran at one budget, else a dotted
+curve with error bars (its return does not depend on the budget, which only sets its
+belief size).
 """
 from __future__ import annotations
 
@@ -26,9 +30,11 @@ LEVELS = ("low", "medium", "high")
 LEVEL_COLOURS = {"low": "tab:blue", "medium": "tab:orange", "high": "tab:green"}
 LEVEL_MARKERS = {"low": "s", "medium": "o", "high": "*"}
 PLANNER_ORDER = ("rage", "pomcp", "pgs")        # the paper's Assembly legend: RAGE, POMCP
-PLANNER_LABELS = {"pomcp": "POMCP", "rage": "RAGE", "pgs": "PGS"}
-PLANNER_COLOURS = {"rage": "tab:red", "pomcp": "tab:blue", "pgs": "tab:green"}
-PLANNER_MARKERS = {"rage": "^", "pomcp": "s", "pgs": "D"}
+PLANNER_LABELS = {"pomcp": "POMCP", "rage": "RAGE", "pgs": "PGS", "random": "Random"}
+PLANNER_COLOURS = {"rage": "tab:red", "pomcp": "tab:blue", "pgs": "tab:green",
+                   "random": "0.35"}
+PLANNER_MARKERS = {"rage": "^", "pomcp": "s", "pgs": "D", "random": "x"}
+FLOOR = "random"      # the baseline every figure draws as its floor (dotted)
 PAPER_TABLE_SIMS = 131072
 DODGE = 0.07          # octaves between our curves at the same budget
 
@@ -148,6 +154,29 @@ def _draw_paper(ax, pts, colour, label=None):
                    label=label, zorder=2)[0]
 
 
+def _draw_floor(ax, pts, colour="0.35"):
+    """The random baseline's points as the panel's floor: one budget, a dotted horizontal
+    line across the panel with its SE band; several, a dotted curve with error bars.
+    Returns the budgets that should widen the x axis (none for a horizontal line)."""
+    if not pts:
+        return []
+    if len(pts) == 1:
+        _, y, e = pts[0]
+        ax.axhspan(y - e, y + e, color=colour, alpha=0.10, linewidth=0, zorder=1)
+        ax.axhline(y, color=colour, linestyle=":", linewidth=1.5, zorder=2)
+        return []
+    xs, ys, es = zip(*pts)
+    ax.errorbar(xs, ys, yerr=es, color=colour, linestyle=":", marker="x", markersize=4,
+                linewidth=1.5, capsize=2, zorder=2)
+    return list(xs)
+
+
+def _floor_handle(colour="0.35"):
+    from matplotlib.lines import Line2D
+    return Line2D([], [], color=colour, linestyle=":", linewidth=1.5,
+                  label="random (floor)")
+
+
 def _style_handles(have_ours, have_paper):
     from matplotlib.lines import Line2D
     hs = []
@@ -184,12 +213,15 @@ def plot_maintenance(data: dict, paper: Optional[dict], path: str, meta: str = "
     all_xs = [p[0] for k, v in data.items() if k[0] == "maintenance" for p in v]
     all_xs += [p[0] for pl in planners for lv in LEVELS
                for p in paper_curve(paper, "maintenance", pl, lv)]
+    floor = {lv: data.get(("maintenance", lv, FLOOR), []) for lv in LEVELS}
+    have_floor = any(floor.values())
     for i, (ax, planner) in enumerate(zip(axes, planners)):
         drew, drew_ours = False, False
         for level in LEVELS:
             ours = data.get(("maintenance", level, planner), [])
             ref = paper_curve(paper, "maintenance", planner, level)
             c = LEVEL_COLOURS[level]
+            _draw_floor(ax, floor[level], c)
             if _draw_paper(ax, ref, c):
                 have_paper = drew = True
             if _draw_ours(ax, ours, c, LEVEL_MARKERS[level], level.capitalize(),
@@ -203,7 +235,8 @@ def plot_maintenance(data: dict, paper: Optional[dict], path: str, meta: str = "
         ax.tick_params(labelleft=True)
     level_handles = [Line2D([], [], color=LEVEL_COLOURS[lv], marker=LEVEL_MARKERS[lv],
                             linewidth=1.6, label=lv.capitalize()) for lv in LEVELS]
-    handles = level_handles + _style_handles(have_ours, have_paper)
+    handles = level_handles + _style_handles(have_ours, have_paper) + (
+        [_floor_handle("0.2")] if have_floor else [])
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False,
                bbox_to_anchor=(0.5, 0.0))
     title = "Maintenance: worker expertise low / medium / high"
@@ -225,8 +258,12 @@ def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") 
     have_ours = have_paper = False
     from matplotlib.lines import Line2D
     planners_seen = []
+    have_floor = False
     for i, (ax, setting) in enumerate(zip(axes, settings)):
         xs, drew, drew_ours = [], False, False
+        floor = data.get(("assembly", setting, FLOOR), [])
+        xs += _draw_floor(ax, floor, PLANNER_COLOURS[FLOOR])
+        have_floor |= bool(floor)
         for planner in PLANNER_ORDER:
             ours = data.get(("assembly", setting, planner), [])
             ref = paper_curve(paper, "assembly", planner)
@@ -251,6 +288,8 @@ def plot_assembly(data: dict, paper: Optional[dict], path: str, meta: str = "") 
     handles = [Line2D([], [], color=PLANNER_COLOURS[p], marker=PLANNER_MARKERS[p],
                       linewidth=1.6, label=PLANNER_LABELS[p]) for p in planners_seen]
     handles += _style_handles(have_ours, have_paper)
+    if have_floor:
+        handles.append(_floor_handle(PLANNER_COLOURS[FLOOR]))
     ncol = len(handles) if len(settings) > 1 else min(len(handles), 3)
     rows = -(-len(handles) // max(ncol, 1))
     if handles:
@@ -282,8 +321,14 @@ def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     planners = [p for p in PLANNER_ORDER if (domain, setting, p) in data] + sorted(
-        p for (d, st, p) in data if (d, st) == (domain, setting) and p not in PLANNER_ORDER)
+        p for (d, st, p) in data if (d, st) == (domain, setting)
+        and p not in PLANNER_ORDER and p != FLOOR)
     xs, handles = [], []
+    floor = data.get((domain, setting, FLOOR), [])
+    if floor:
+        xs += _draw_floor(ax, floor, PLANNER_COLOURS[FLOOR])
+        if not planners:          # nothing else: the floor's budgets set the axis
+            xs += [p[0] for p in floor]
     for j, planner in enumerate(planners):
         pts = data[(domain, setting, planner)]
         colour = PLANNER_COLOURS.get(planner, f"C{j}")
@@ -295,7 +340,10 @@ def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "
                               label=PLANNER_LABELS.get(planner, planner)))
     _setup_axis(ax, xs)
     ax.set_ylabel("Avg. discounted return")
-    ax.legend(handles=handles + _style_handles(bool(handles), False), frameon=False)
+    handles += _style_handles(bool(handles), False)
+    if floor:
+        handles.append(_floor_handle(PLANNER_COLOURS[FLOOR]))
+    ax.legend(handles=handles, frameon=False)
     ax.set_title(f"{domain_label(domain)}, setting {setting}"
                  + (f"  ({meta})" if meta else ""), fontsize=11)
     fig.tight_layout()
@@ -344,7 +392,8 @@ def table1(data: dict, paper: Optional[dict], meta: str = "",
     for d, s in sorted({(k[0], k[1]) for k in data} - listed):
         problems.append((d, s, f"{domain_label(d)}, {s}"))
     have_pgs = any(k[2] == "pgs" for k in data)
-    planners = ["pomcp", "rage"] + (["pgs"] if have_pgs else [])
+    planners = ["pomcp", "rage"] + (["pgs"] if have_pgs else []) + (
+        [FLOOR] if any(k[2] == FLOOR for k in data) else [])
 
     lines = [
         "# Table 1: performance summary",

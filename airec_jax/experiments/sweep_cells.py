@@ -100,7 +100,7 @@ def config_hash(config: dict) -> str:
 
 # Rough relative cost of a step per domain, to break ties between equal budgets.
 DOMAIN_COST = {"tiger": 0, "maintenance": 1, "rocksample": 2, "assembly": 3}
-PLANNER_COST = {"pomcp": 0, "pgs": 1, "rage": 2}
+PLANNER_COST = {"random": -1, "pomcp": 0, "pgs": 1, "rage": 2}
 
 
 def order_cells(cells: Iterable[Cell]) -> list:

@@ -34,7 +34,8 @@ def run_batch_lockstep(domain, cfg, keys, params, knobs, env_params=None) -> Epi
         active = (c.t < T) & ~c.done
         ks = jax.vmap(real_step_keys)(k_steps, c.t)
         out = lane_search.search_lanes(domain, cfg, knobs, params, ks[:, 0], c.belief,
-                                       search_count(c), c.table, active & ~c.fallback)
+                                       search_count(c), c.table,
+                                       active & ~c.fallback & cfg.searches)
         new = jax.vmap(lambda p, pe, ci, k, o, en: real_step(
             domain, cfg, knobs, p, ci, k, o, en, env_params=pe))(
             params, env_params, c, ks, out, active)

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from airec_jax.search import search as search_lib, tree as tree_lib
 from airec_jax.xla import xla_options
 from airec_jax.config import PlannerConfig
+from airec_jax.search.search_core import D1Record
 from airec_jax.play.episode import (EpisodeResult, init_carry, real_step, real_step_keys,
                                result, search_count)
 
@@ -30,12 +31,18 @@ def run_episode_counted(domain, cfg: PlannerConfig, key, params, knobs):
     def body(x):
         c, steps = x
         keys = real_step_keys(k_steps, c.t)
+        empty = tree_lib.empty_tree(cfg.num_simulations + 1, domain.num_actions)
+        if not cfg.searches:
+            # The random baseline: no search, the real step acts on an empty tree
+            # (uniform over the legal actions) and updates the belief by rejection.
+            out = D1Record.zeros((cfg.num_simulations,), domain.state_size).output(
+                empty, c.table)
+            return (real_step(domain, cfg, knobs, params, c, keys, out), steps)
         out, n = search_lib.search_counted(domain, cfg, knobs, params, keys[0], c.belief,
                                            search_count(c), c.table)
         # Once the belief has emptied the fast runners search no more (the fallback acts
         # without a tree): the step sees an empty tree and the IRE table as it was, so
         # its records (root visits, Q) are those of no search, as theirs are.
-        empty = tree_lib.empty_tree(out.tree.node_visits.shape[0], domain.num_actions)
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(c.fallback, b, a),
                                              new, old)
         out = out.replace(tree=keep(out.tree, empty), table=keep(out.table, c.table))

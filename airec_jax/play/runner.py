@@ -115,6 +115,12 @@ def build(domain, setting: str | None, planner: str, sims: int, particles=None,
             raise ConfigError(f"unknown planner option {k!r}; allowed: "
                               f"{', '.join(OPTION_NAMES)}")
     knob_args = {k: options.pop(k) for k in list(options) if k in KNOB_NAMES}
+    if planner == "random" and options.get("belief_update") is None:
+        # No search, so no depth-1 particles: the random baseline's belief update is the
+        # rejection update (the tree update's rule without a tree: old particles stepped
+        # with the real action, kept where they reproduce the real observation), plus the
+        # same local moves. The record's config says so.
+        options["belief_update"] = "rejection"
     cfg = PlannerConfig(planner=planner, num_simulations=sims, num_particles=particles,
                         **options)
     if cfg.needs_relevance and not spec.domain.supports_relevance:
@@ -200,6 +206,8 @@ class Evaluation:
         }
         total_sims = int(self.episode_steps.sum()) * self.sims if self.batch_sims is None \
             else self.batch_sims
+        if not self.config.searches:
+            total_sims = 0                  # the random baseline simulates nothing
         wall = self.wall_seconds
         summary = {
             "domain": self.domain, "setting": self.setting,

@@ -122,8 +122,9 @@ def _real_steps(eng, keys, params, K, s: StreamState) -> StreamState:
     k_next = jnp.where(fin[:, None], ks_new, s.k_steps[gi])
     ep_next = jnp.where(fin, jnp.where(drawn < E, drawn, E), s.episode[gi]).astype(jnp.int32)
 
-    # The next search starts on a fresh tree (none in the fallback or once idle).
-    searching = (ep_next < E) & ~c_next.fallback
+    # The next search starts on a fresh tree (none in the fallback, once idle, or for the
+    # random baseline, whose real steps act on the empty tree at once).
+    searching = (ep_next < E) & ~c_next.fallback & eng.cfg.searches
     sk_next, l_next = _start_searches(eng, c_next, k_next, searching)
     W, N = eng.W, eng.N
     lidx = (idx[:, None] * W + jnp.arange(W)[None, :]).reshape(-1)   # >= L*W: dropped
@@ -149,7 +150,8 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
 
     ep0 = jnp.where(jnp.arange(L) < E, jnp.arange(L), E).astype(jnp.int32)
     c0, k_steps0, lp0 = _init_episodes(eng, keys, params, jnp.minimum(jnp.arange(L), E - 1))
-    sk0, lanes0 = _start_searches(eng, c0, k_steps0, ep0 < E)
+    search0 = (ep0 < E) & cfg.searches
+    sk0, lanes0 = _start_searches(eng, c0, k_steps0, search0)
     res0 = jax.tree.map(lambda x: jnp.zeros((E,) + x.shape[1:], x.dtype), result(c0))
 
     def body(s: StreamState):
@@ -162,7 +164,7 @@ def run_stream(domain, cfg, keys, params, knobs, lanes: int, group: int) -> Epis
         s = s.replace(trees=ts, lanes=lns, d1=d1, carry=s.carry.replace(table=table))
         return _real_steps(eng, keys, params, group, s)
 
-    init = StreamState(trees=eng.fresh(ep0 < E), lanes=lanes0, d1=eng.empty_outs(),
+    init = StreamState(trees=eng.fresh(search0), lanes=lanes0, d1=eng.empty_outs(),
                        carry=c0, step_keys=sk0, k_steps=k_steps0, episode=ep0, params=lp0,
                        next_episode=jnp.int32(min(L, E)), results=res0)
     s = jax.lax.while_loop(lambda s: jnp.any(s.episode < E), body, init)

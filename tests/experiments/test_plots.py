@@ -185,3 +185,49 @@ def test_paper_curves_are_read():
     assert len(plots.paper_curve(paper, "assembly", "pomcp")) == 10
     assert plots.paper_curve(paper, "assembly", "pgs") == []
     assert json.dumps(plots.curves([]))  == "{}"
+
+
+def test_random_baseline_is_drawn_as_the_floor(tmp_path, monkeypatch):
+    """``--planner random`` cells: every figure of their problem draws them as its floor
+    (a horizontal line at one budget, a dotted curve at several) and Table 1 lists them."""
+    drawn = []
+    real = plots._draw_floor
+
+    def spy(ax, pts, colour="0.35"):
+        drawn.append(list(pts))
+        return real(ax, pts, colour)
+    monkeypatch.setattr(plots, "_draw_floor", spy)
+    dom = "mydom:MachineRepair"
+    for k, sims in enumerate((32, 64)):
+        fake_cell(tmp_path, dom, "default", "pomcp", sims, -10.0 + k)
+    fake_cell(tmp_path, dom, "default", "random", 32, -30.0)            # one budget
+    for lv in LEVELS_USED:
+        fake_cell(tmp_path, "maintenance", lv, "pomcp", 64, -25.0)
+        fake_cell(tmp_path, "maintenance", lv, "random", 64, -60.0)
+    for sims in (256, 512):                                              # two budgets
+        fake_cell(tmp_path, "assembly", "default", "rage", sims, -20.0)
+        fake_cell(tmp_path, "assembly", "default", "random", sims, -70.0)
+    written = plots.make_all(str(tmp_path), None)
+    names = [os.path.basename(p) for p in written]
+    assert names == ["fig1_maintenance.png", "fig3_assembly.png",
+                     "machinerepair_default.png", "table1.md"]
+    for p in written[:3]:
+        check_png(p)
+    # Maintenance: one floor per level in each of its two panels (POMCP, RAGE)
+    drawn[:] = [d for d in drawn if d]       # a panel without random cells: none drawn
+    maint = [[(64, -60.0, 1.0)]] * (2 * len(LEVELS_USED))
+    assert drawn[:len(maint)] == maint
+    rest = drawn[len(maint):]
+    assert rest == [[(256, -70.0, 1.0), (512, -70.0, 1.0)], [(32, -30.0, 1.0)]]
+    text = open(written[-1]).read()
+    assert "| MachineRepair, default | POMCP |" in text and "|  | Random | -30.00" in text
+    assert "| Assembly | RAGE |" in text and "|  | Random | -70.00 \u00b1 1.00 (256)" in text
+    # without random cells nothing is drawn as a floor
+    drawn.clear()
+    other = tmp_path / "plain"
+    fake_cell(other, dom, "default", "pomcp", 32, -10.0)
+    plots.make_all(str(other), None)
+    assert not any(drawn)
+
+
+LEVELS_USED = ("low", "medium")
