@@ -8,6 +8,7 @@ it only adds one XLA CPU flag to ``XLA_FLAGS``, :mod:`airec_jax.xla.xla_flags`):
 * :func:`evaluate` (seeded episodes batched; what ``airec run`` runs), and
   :func:`evaluate_cells` (several cells as one batch; what ``airec sweep`` runs),
 * :class:`Domain`, :func:`check_domain` (writing a domain: docs/domains.md),
+  :class:`TabularDomain` (a POMDP from NumPy tables: docs/domains.md#tables-as-a-domain),
 * :class:`ConfigError` (bad input: a ValueError naming the argument).
 """
 __version__ = "0.1.0"
@@ -24,7 +25,7 @@ _API = {
     "evaluate_cells": "airec_jax.api",
     "Domain": "airec_jax.model.domain", "DomainSpec": "airec_jax.model.domain",
     "check_domain": "airec_jax.model.domain", "DomainCheckError": "airec_jax.model.domain",
-    "ConfigError": "airec_jax.options",
+    "ConfigError": "airec_jax.options", "TabularDomain": "airec_jax.model.tabular",
 }
 
 __all__ = ["__version__", *_API]

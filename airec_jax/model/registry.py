@@ -5,8 +5,9 @@ array shapes can run in one batch) or selects a differently-shaped domain instan
 (e.g. the Assembly layouts).
 
 User domains resolve here too (:func:`resolve`): ``"package.module:ClassName"`` (a
-:class:`~airec_jax.model.domain.Domain` subclass, instantiated with no arguments, or an instance
-attribute of the module), imported from the current folder or ``sys.path``, or a
+:class:`~airec_jax.model.domain.Domain` subclass, instantiated with no arguments, an instance
+attribute of the module, or a factory: a function called with no arguments that returns
+a Domain, e.g. a :class:`~airec_jax.model.tabular.TabularDomain`), imported from the current folder or ``sys.path``, or a
 ``Domain`` instance. Its settings are its own ``settings()`` mapping {name: parameter
 overrides} if it has one (default: the first), else one setting ``"default"``.
 :func:`~airec_jax.model.domain.check_domain` runs on it first; its message (or an import
@@ -90,9 +91,20 @@ def _import_ref(ref: str):
         except Exception as e:  # noqa: BLE001
             raise ValueError(f"domain {ref!r}: {attr}() (no arguments) failed: "
                              f"{type(e).__name__}: {e}") from None
+    elif callable(obj) and not isinstance(obj, Domain):
+        # A factory: a function (no arguments) that builds the domain, e.g. one that
+        # returns a TabularDomain from its tables.
+        try:
+            obj = obj()
+        except Exception as e:  # noqa: BLE001
+            raise ValueError(f"domain {ref!r}: {attr}() (a factory, no arguments) failed: "
+                             f"{type(e).__name__}: {e}") from None
+        if not isinstance(obj, Domain):
+            raise ValueError(f"domain {ref!r}: the factory {attr}() must return a Domain "
+                             f"instance, got {type(obj).__name__}")
     if not isinstance(obj, Domain):
-        raise ValueError(f"domain {ref!r}: {attr} is neither a Domain subclass nor a "
-                         f"Domain instance (got {type(obj).__name__})")
+        raise ValueError(f"domain {ref!r}: {attr} is neither a Domain subclass, a Domain "
+                         f"instance nor a factory returning one (got {type(obj).__name__})")
     return obj
 
 
