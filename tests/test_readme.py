@@ -60,3 +60,54 @@ def _numbers(got: str, want: str) -> bool:
         if round(float(a), decimals) != float(b) and not a.startswith(b):
             return False
     return True
+
+
+TABLES = "### A small problem as tables"
+
+
+def tables_section() -> str:
+    text = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
+    assert TABLES in text
+    return text.split(TABLES, 1)[1].split("\n## ", 1)[0]
+
+
+@pytest.mark.slow
+def test_readme_tables_example_prints_what_it_says():
+    """The machine-repair tables: POMCP and the random floor at 256 sims, 50 episodes
+    (two executables of their own: slow)."""
+    code = re.findall(r"```python\n(.*?)```", tables_section(), re.S)[0]
+    want = expected_lines(code)
+    assert len(want) == 2, want
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        exec(compile(code, "README.md", "exec"), {})
+    got = buf.getvalue().splitlines()
+    assert len(got) == len(want), got
+    for g, w in zip(got, want):
+        assert _words(g) == _words(w) and _numbers(g, w), (g, w)
+
+
+def test_readme_tables_commands_play_what_it_says(tmp_path):
+    """The section's `airec run` lines run as written (with --json added), the first
+    playing the hand-written Tiger's episodes."""
+    import json
+    import shlex
+
+    import airec_jax
+    from examples.tabular_tiger import TIGER
+    from tests.helpers import airec_in_process
+    blocks = re.findall(r"```(\w*)\n(.*?)```", tables_section(), re.S)
+    cmds = [ln for lang, body in blocks if not lang for ln in body.splitlines()
+            if ln.startswith("airec run")]
+    assert len(cmds) == 2, cmds
+    recs = []
+    for i, cmd in enumerate(cmds):
+        out = tmp_path / f"{i}.json"
+        res = airec_in_process(*shlex.split(cmd)[1:], "--json", str(out))
+        assert res.returncode == 0, res.stderr
+        recs.append(json.loads(out.read_text()))
+    hand = airec_jax.evaluate("tiger", sims=64, episodes=16, seed=0)
+    assert recs[0]["episode_returns"] == hand.episode_returns.tolist()
+    assert recs[1]["planner"] == "random"
+    rand = airec_jax.evaluate(TIGER, planner="random", sims=64, episodes=16, seed=0)
+    assert recs[1]["episode_returns"] == rand.episode_returns.tolist()

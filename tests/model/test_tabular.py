@@ -228,3 +228,41 @@ def test_pomcp_on_the_tables_reaches_the_exact_optimal_value():
     ev = airec_jax.evaluate(TIGER, sims=4096, episodes=400, seed=0)
     ok, mean, se = within(ev.episode_returns, V_OPTIMAL, k=3.0)
     assert ok, (mean, se, V_OPTIMAL)
+
+
+def test_tables_from_the_cli_and_a_sweep_by_factory_and_by_instance(tmp_path):
+    import json
+
+    from tests.helpers import airec_in_process, assert_one_line_cli_error, sweep_args
+    want = airec_jax.evaluate(TIGER, sims=16, episodes=4, seed=0).episode_returns.tolist()
+    for ref in ("examples.tabular_tiger:tabular_tiger", "examples.tabular_tiger:TIGER"):
+        out = tmp_path / (ref.rsplit(":", 1)[1] + ".json")
+        res = airec_in_process("run", "--domain", ref, "--sims", "16", "--episodes", "4",
+                               "--json", str(out))
+        assert res.returncode == 0, res.stderr
+        rec = json.loads(out.read_text())
+        assert rec["domain"] == ref and rec["episode_returns"] == want
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('episodes = 4\nseed = 0\n[[problem]]\n'
+                   'domain = "examples.tabular_tiger:tabular_tiger"\n'
+                   'planners = ["pomcp"]\nsims = [16]\n')
+    res = airec_in_process(*sweep_args(cfg, tmp_path / "sw"))
+    assert res.returncode == 0, res.stderr
+    (cell,) = (tmp_path / "sw" / "cells").glob("*.json")
+    assert json.loads(cell.read_text())["episode_returns"] == want
+    # a factory that fails, or returns something else: one line naming the domain
+    mod = tmp_path / "badtables.py"
+    mod.write_text("import airec_jax\n"
+                   "def broken():\n"
+                   "    return airec_jax.TabularDomain([[[1.0]]], [[[1.0]]], [[0.0]], [2.0])\n"
+                   "def not_a_domain():\n    return 3\n")
+    import sys
+    sys.path.insert(0, str(tmp_path))
+    try:
+        res = airec_in_process("run", "--domain", "badtables:broken", "--episodes", "2")
+        assert_one_line_cli_error(res, ["badtables:broken", "factory",
+                                        "every row of initial"])
+        res = airec_in_process("run", "--domain", "badtables:not_a_domain")
+        assert_one_line_cli_error(res, ["not_a_domain()", "must return a Domain", "int"])
+    finally:
+        sys.path.remove(str(tmp_path))
