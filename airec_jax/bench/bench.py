@@ -68,7 +68,8 @@ def bench_episodes(domain, setting=None, planner="pomcp", sims=1024, episodes=10
         "rollout_burst": cfg.burst(dom),
         "devices": devices,
         "repeats": repeats, "wall_seconds": best, "compile_seconds": compile_s,
-        "sims_per_second": steps * sims / best, "episodes_per_second": episodes / best,
+        "sims_per_second": steps * sims / best if cfg.searches else 0.0,  # random: none
+        "episodes_per_second": episodes / best,
         "peak_memory_mb": peak_memory_mb(), **environment(),
         "command": shlex.join(sys.argv),    # the process that made the record
     }
@@ -80,6 +81,10 @@ def bench_search(domain, setting=None, planner="pomcp", sims=1024, episodes=1, s
     of as many runs as fit in ``min_seconds``)."""
     enable_compilation_cache()
     spec, cfg, knobs = build(domain, setting, planner, sims, None, **options)
+    if not cfg.searches:
+        from airec_jax.options import ConfigError
+        raise ConfigError(f"planner {planner!r} has no search to time; use --mode "
+                          "episodes")
     dom = spec.domain
     p1 = dom.make_params(**spec.params)
     params = batched_params(dom, spec.params, episodes)

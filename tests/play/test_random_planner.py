@@ -131,3 +131,11 @@ def test_random_from_the_cli_and_a_sweep(tiger_random, tmp_path):
     res = airec_in_process("run", "--domain", "tiger", "--planner", "random",
                            "--belief-update", "tree", "--sims", "8", "--episodes", "2")
     assert_one_line_cli_error(res, ["planner random has no search tree", "rejection"])
+
+
+def test_bench_has_no_search_of_random_to_time():
+    from tests.helpers import airec_in_process, assert_one_line_cli_error
+    res = airec_in_process("bench", "--domain", "tiger", "--planner", "random", "--mode",
+                           "search", "--sims", "8", "--episodes", "1")
+    assert_one_line_cli_error(res, ["planner 'random' has no search to time",
+                                    "--mode episodes"])
