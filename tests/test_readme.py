@@ -111,3 +111,20 @@ def test_readme_tables_commands_play_what_it_says(tmp_path):
     assert recs[1]["planner"] == "random"
     rand = airec_jax.evaluate(TIGER, planner="random", sims=64, episodes=16, seed=0)
     assert recs[1]["episode_returns"] == rand.episode_returns.tolist()
+
+
+def test_readme_tables_results_are_the_committed_ones():
+    """The numbers the section quotes are those of results/tabular_tiger/summary.csv."""
+    import csv
+    rows = {(r["planner"], int(r["sims"])): r for r in csv.DictReader(open(os.path.join(
+        REPO, "results", "tabular_tiger", "summary.csv")))}
+    text = " ".join(tables_section().split())
+    for (planner, sims), quoted in {("pomcp", 64): "POMCP -19.16 ± 4.69 at 64 sims",
+                                    ("pomcp", 4096): "5.16 ± 0.99 at 4096",
+                                    ("random", 64): "random -36.07 ± 5.34"}.items():
+        assert quoted in text, quoted
+        r = rows[(planner, sims)]
+        mean, se = quoted.split(" ± ")[0].split()[-1], quoted.split(" ± ")[1].split()[0]
+        assert f"{float(r['discounted_return_mean']):.2f}" == mean, (planner, sims)
+        assert f"{float(r['discounted_return_se']):.2f}" == se, (planner, sims)
+        assert int(r["episodes"]) == 100 and r["git_commit"]
