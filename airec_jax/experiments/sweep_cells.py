@@ -22,6 +22,7 @@ import hashlib
 import io as _io
 import json
 import os
+import re
 from typing import Iterable, Optional
 
 from airec_jax.io import write_text_atomic
@@ -112,7 +113,9 @@ def order_cells(cells: Iterable[Cell]) -> list:
 
 
 def cell_path(out: str, cell: Cell) -> str:
-    return os.path.join(out, "cells", cell.name + ".json")
+    """OUT/cells/<name>.json, with every character a file name may not hold on some
+    system (a user domain's ``package.module:Name`` has a ':') written as '_'."""
+    return os.path.join(out, "cells", re.sub(r"[^A-Za-z0-9._+-]", "_", cell.name) + ".json")
 
 
 def read_cell_file(path: str):

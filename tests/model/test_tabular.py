@@ -249,7 +249,15 @@ def test_tables_from_the_cli_and_a_sweep_by_factory_and_by_instance(tmp_path):
     res = airec_in_process(*sweep_args(cfg, tmp_path / "sw"))
     assert res.returncode == 0, res.stderr
     (cell,) = (tmp_path / "sw" / "cells").glob("*.json")
+    # The file name holds no ':' (not allowed on every file system); the record keeps
+    # the reference, and a second sweep finds the cell done.
+    assert cell.name == "examples.tabular_tiger_tabular_tiger-default-pomcp-16.json"
     assert json.loads(cell.read_text())["episode_returns"] == want
+    assert json.loads(cell.read_text())["domain"] == "examples.tabular_tiger:tabular_tiger"
+    before = cell.read_bytes()
+    res = airec_in_process(*sweep_args(cfg, tmp_path / "sw"))
+    assert res.returncode == 0 and "already finished" in res.stdout + res.stderr, res.stderr
+    assert cell.read_bytes() == before
     # a factory that fails, or returns something else: one line naming the domain
     mod = tmp_path / "badtables.py"
     mod.write_text("import airec_jax\n"
