@@ -25,7 +25,7 @@ from airec_jax.model.domain import Domain, DomainCheckError, DomainSpec, check_d
 
 @functools.lru_cache(maxsize=None)
 def _table():
-    from domains import assembly, maintenance, rocksample, tiger
+    from domains import assembly, hotel, maintenance, rocksample, tiger
 
     m = maintenance.Maintenance()
     table = {
@@ -42,6 +42,13 @@ def _table():
                                 "(docs/models.md#assembly-layouts)"),
         },
         "tiger": {"default": DomainSpec(tiger.Tiger(), {}, "Kaelbling et al. 1998")},
+        # docs/hotel.md#settings: default = hotel.prob, p50 .. p95 = the ECMR files.
+        "hotel": {
+            name: DomainSpec(hotel.Hotel(), params,
+                             "hotel.prob (perceive 0.95)" if name == "default" else
+                             f"ECMR {hotel.ECMR_FILE[name]} (perceive {params['accuracy']})")
+            for name, params in hotel.Hotel().settings().items()
+        },
         "rocksample": {
             "7x8": DomainSpec(rocksample.RockSample(7, 8), {}, "RockSample(7,8)"),
             "11x11": DomainSpec(rocksample.RockSample(11, 11), {}, "RockSample(11,11)"),
@@ -51,7 +58,7 @@ def _table():
 
 
 DEFAULT_SETTING = {"maintenance": "medium", "assembly": "default", "tiger": "default",
-                   "rocksample": "7x8"}
+                   "rocksample": "7x8", "hotel": "default"}
 
 
 def domain_names():
