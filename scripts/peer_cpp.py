@@ -15,8 +15,10 @@ of the repeats is kept. Ours is timed without compilation (reported apart). It p
 cell, both wall times, the ratio ours/C++ and both discounted returns (mean +- SE over
 episodes).
 
-Default budgets: Maintenance 1024 sims, Assembly 8192 sims (--sims overrides all; a power
-of two). Bad input, a failed build or a failed run: one line, exit 2.
+Default budgets: Maintenance 1024 sims, Assembly 8192 sims, hotel 1024 (--sims overrides
+all; a power of two). Hotel cells write the authors' problem file of --setting (hotel.prob
+or ECMR/insectHotel<i>.prob, docs/hotel.md#settings) for the C++ and run ours on the same
+setting. Bad input, a failed build or a failed run: one line, exit 2.
 """
 import argparse
 import json
@@ -59,14 +61,16 @@ def parse_args(argv=None):
     ap.add_argument("source_dir", metavar="SOURCE_DIR",
                     help="local copy of intention_recognition_ros/src/rageplan")
     ap.add_argument("--cells", default=",".join(pc.DEFAULT_CELLS),
-                    help="comma list of DOMAIN-PLANNER (maintenance|assembly, pomcp|pgs|rage)")
+                    help="comma list of DOMAIN-PLANNER (maintenance|assembly|hotel, pomcp|pgs|rage)")
     ap.add_argument("--sims", type=int_arg("sims", 1), default=None,
                     help="simulations per step for every cell (default: Maintenance 1024, "
                          "Assembly 8192)")
     ap.add_argument("--episodes", type=int_arg("episodes", 1), default=100)
     ap.add_argument("--repeats", type=int_arg("repeats", 1), default=2,
                     help="alternating C++/ours runs per cell; the fastest is kept")
-    ap.add_argument("--setting", default="medium", help="Maintenance: low, medium, high")
+    ap.add_argument("--setting", default=None,
+                    help="Maintenance: low, medium (default), high; hotel: default, "
+                         "p50 .. p95 (docs/hotel.md#settings)")
     ap.add_argument("--seed", type=int_arg("seed", 0), default=0, help="our seed (the C++ uses 0)")
     ap.add_argument("--cpp-core", type=int_arg("cpp-core", 0), default=0)
     ap.add_argument("--our-core", type=int_arg("our-core", 0), default=0)

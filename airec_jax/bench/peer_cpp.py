@@ -10,8 +10,12 @@ How the C++ planner is driven (facts read off its ``main.cpp`` / ``Parser.h`` /
 ``experiment.cpp``):
 
 * ``--problem incorap_mini`` is Maintenance, ``--problem assembly`` is Assembly (the
-  7-container layout, our ``--setting default``); ``--inputFile`` holds ``key value`` lines
-  (Maintenance: ``expertise``; Assembly's expertise is unused).
+  7-container layout, our ``--setting default``), ``--problem hotel`` is the insect hotel
+  (docs/hotel.md); ``--inputFile`` holds ``key value`` lines (Maintenance: ``expertise``;
+  Assembly's expertise is unused; the hotel: the full problem file, the authors'
+  ``hotel.prob`` for ``default`` and ``ECMR/insectHotel<i>.prob`` for ``p50`` .. ``p95``,
+  written out value by value by :func:`problem_file`). Ours runs the same hotel setting
+  with ``--transition-rate 0.1``, the files' ``transitionRate``.
 * simulations = particles = ``2 ** minDoubles`` (``minDoubles == maxDoubles``), so budgets
   must be powers of two; transforms = sims / 16 (its ``TransformDoubles = -4``).
 * planner: ``--rolloutKnowledge 1 --fTable 0`` is POMCP, ``3 0`` is the PGS planner
@@ -36,6 +40,11 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   pooled state without clearing the old ones
   (docs/models.md#assembly-differences-and-quirks); clear them first, so every episode
   starts from P0 = 0.5 like ours.
+* ``hotel_reset``: ``HOTEL_ROBOT::CreateStartState`` has the same leak: it appends the
+  hotel-type record and the five P(empty) values to a pooled state without clearing the
+  old ones, and then reads the old ones (docs/hotel.md#differences-and-quirks); clear
+  both first, so every episode and every initial particle starts from P(A) = 0.5 and
+  P(empty) = 0.5 like ours.
 * ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
   ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and the
   searches (``SelectAction`` calls of ``experiment.cpp``: one per real step), and print
@@ -55,15 +64,23 @@ import subprocess
 
 # Files of the rageplan folder that identify it and that the build needs.
 REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
-                  "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h")
-PATCH_VERSION = "3"          # bump when PATCHES change, so old cached builds are not reused
+                  "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h",
+                  "hotel_robot.cpp")
+PATCH_VERSION = "4"          # bump when PATCHES change, so old cached builds are not reused
 CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
 EXE_NAME = "rageplan"
 CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)
 
 MAINTENANCE_EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
 PLANNER_KNOWLEDGE = {"pomcp": (1, 0), "pgs": (3, 0), "rage": (3, 1)}   # rolloutKnowledge, fTable
-DEFAULT_SIMS = {"maintenance": 1024, "assembly": 8192}
+DEFAULT_SIMS = {"maintenance": 1024, "assembly": 8192, "hotel": 1024}
+# The hotel's problem files (docs/hotel.md#settings): hotel.prob, ECMR/insectHotel1..10.prob.
+HOTEL_ACCURACY = {"default": 0.95, **{f"p{round(100 * a)}": a for a in
+                                      (0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95)}}
+HOTEL_TRANSITION_RATE = 0.1
+DEFAULT_SETTING = {"maintenance": "medium", "assembly": "default", "hotel": "default"}
+SETTINGS = {"maintenance": tuple(MAINTENANCE_EXPERTISE), "assembly": ("default",),
+            "hotel": tuple(HOTEL_ACCURACY)}
 DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
 
 
@@ -90,6 +107,11 @@ PATCHES = (
           "docs/models.md#assembly-differences-and-quirks",
           "pooled start states keep the previous episode's truck-type records "
           "(docs/models.md#assembly-differences-and-quirks)"),
+    Patch("hotel_reset", "hotel_robot.cpp", "state->NumTypes = NumTypes;",
+          "state->NumTypes = NumTypes;\n    state->po_objects.clear(); state->p_empty.clear(); "
+          "// airec_jax peer patch: docs/hotel.md#differences-and-quirks",
+          "pooled start states keep (and read) the previous state's hotel-type record and "
+          "P(empty) values (docs/hotel.md#differences-and-quirks)"),
     Patch("steps", "mcts.cpp", '#include "mcts.h"\n',
           '#include "mcts.h"\n#include <cstdio>\n'
           "// airec_jax peer patch: count the simulated steps, report them at exit.\n"
@@ -157,11 +179,10 @@ class Cell:
         return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}"
 
 
-def parse_cells(text: str, sims: int | None = None, setting: str = "medium") -> list[Cell]:
-    """``maintenance-pomcp,assembly-rage,...`` -> cells (default sims per domain)."""
-    if setting not in MAINTENANCE_EXPERTISE:
-        raise PeerError(f"--setting must be one of {', '.join(MAINTENANCE_EXPERTISE)}, "
-                        f"got {setting!r}")
+def parse_cells(text: str, sims: int | None = None, setting: str | None = None) -> list[Cell]:
+    """``maintenance-pomcp,assembly-rage,hotel-pgs,...`` -> cells (default sims per
+    domain). ``setting`` is Maintenance's (low, medium, high; default medium) and the
+    hotel's (default, p50 .. p95; default default); Assembly has only ``default``."""
     cells = []
     for item in (t.strip() for t in text.split(",")):
         if not item:
@@ -173,8 +194,11 @@ def parse_cells(text: str, sims: int | None = None, setting: str = "medium") -> 
                             f"{', '.join(PLANNER_KNOWLEDGE)}")
         n = sims if sims is not None else DEFAULT_SIMS[domain]
         check_sims(n)
-        cells.append(Cell(domain, planner, n,
-                          setting if domain == "maintenance" else "default"))
+        s = DEFAULT_SETTING[domain] if setting is None or domain == "assembly" else setting
+        if s not in SETTINGS[domain]:
+            raise PeerError(f"--setting {s!r} is not a {domain} setting; allowed: "
+                            f"{', '.join(SETTINGS[domain])}")
+        cells.append(Cell(domain, planner, n, s))
     if not cells:
         raise PeerError("--cells is empty")
     return cells
@@ -296,7 +320,21 @@ def problem_file(cell: Cell) -> tuple[str, str]:
     if cell.domain == "maintenance":
         return "incorap_mini", (f"problem incorap_mini\n"
                                 f"expertise {MAINTENANCE_EXPERTISE[cell.setting]}\n")
+    if cell.domain == "hotel":
+        return "hotel", hotel_problem_text(cell.setting)
     return "assembly", "problem assembly\n"
+
+
+def hotel_problem_text(setting: str) -> str:
+    """The authors' hotel problem file of a setting, value for value: ``hotel.prob`` for
+    ``default``, ``ECMR/insectHotel<i>.prob`` for ``p50`` .. ``p95`` (the same lines; only
+    hotel.prob has the ``entropy`` line, at its default 0.5)."""
+    lines = ["problem hotel", "expertise 0.9", f"perceive {HOTEL_ACCURACY[setting]}",
+             "bringSuccess 1.0", "activation -6", "discount 0.99", "fDiscount 0.5",
+             "PGSAlpha 10", f"transitionRate {HOTEL_TRANSITION_RATE}"]
+    if setting == "default":
+        lines.append("entropy 0.5")
+    return "\n".join(lines) + "\n"
 
 
 def cpp_args(cell: Cell, episodes: int, input_file: str, output_file: str) -> list[str]:
@@ -386,6 +424,8 @@ def ours_command(cell: Cell, episodes: int, seed: int, json_path: str, core: int
     cmd = [python, "-m", "airec_jax.cli", "run", "--domain", cell.domain,
            "--setting", cell.setting, "--planner", cell.planner, "--sims", str(cell.sims),
            "--episodes", str(episodes), "--seed", str(seed), "--json", json_path]
+    if cell.domain == "hotel":
+        cmd += ["--transition-rate", str(HOTEL_TRANSITION_RATE)]
     return ["taskset", "-c", str(core), *cmd] if core is not None else cmd
 
 

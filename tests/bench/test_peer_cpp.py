@@ -30,6 +30,12 @@ void create(S* state, int NumTypes) {
     state->NumTypes = NumTypes;
 }
 """
+HOTEL_CPP = """#include <vector>
+struct H { int NumTypes; std::vector<int> po_objects; std::vector<double> p_empty; };
+void create(H* state, int NumTypes) {
+    state->NumTypes = NumTypes;
+}
+"""
 MCTS_CPP = """#include "mcts.h"
 struct Sim { bool Step(int& s, int a, int& o, double& r) const { return s == a && o < r; } };
 bool tree(Sim& Simulator, int& state, int action, int& observation, double& immediateReward) {
@@ -60,7 +66,7 @@ def fake_rageplan(root, main=MAIN_CPP):
     for f in pc.REQUIRED_FILES:
         with open(os.path.join(root, f), "w") as fh:
             fh.write({"assembly_worker.h": WORKER_H, "assembly_robot.cpp": ROBOT_CPP,
-                      "mcts.cpp": MCTS_CPP, "experiment.cpp": EXPERIMENT_CPP,
+                      "hotel_robot.cpp": HOTEL_CPP, "mcts.cpp": MCTS_CPP, "experiment.cpp": EXPERIMENT_CPP,
                       "main.cpp": main}.get(f, "// stand-in\n"))
     with open(os.path.join(root, "mcts.h"), "w") as fh:
         fh.write("#pragma once\n")
@@ -111,6 +117,33 @@ def test_cells_and_sims():
         pc.parse_cells(" , ")
 
 
+def test_hotel_cells():
+    cells = pc.parse_cells("hotel-pomcp,hotel-pgs", 1024, "p50")
+    assert [(c.domain, c.planner, c.sims, c.setting) for c in cells] == [
+        ("hotel", "pomcp", 1024, "p50"), ("hotel", "pgs", 1024, "p50")]
+    assert pc.parse_cells("hotel-rage")[0].setting == "default"
+    with pytest.raises(pc.PeerError, match="--setting 'p51' is not a hotel setting; allowed: "
+                                           "default, p50, p55"):
+        pc.parse_cells("hotel-pomcp", setting="p51")
+    with pytest.raises(pc.PeerError, match="--setting 'p50' is not a maintenance setting"):
+        pc.parse_cells("maintenance-pomcp,hotel-pomcp", setting="p50")
+    # ECMR/insectHotel8.prob, line for line; hotel.prob adds the entropy line.
+    assert pc.problem_file(pc.Cell("hotel", "pgs", 1024, "p85")) == ("hotel", (
+        "problem hotel\nexpertise 0.9\nperceive 0.85\nbringSuccess 1.0\nactivation -6\n"
+        "discount 0.99\nfDiscount 0.5\nPGSAlpha 10\ntransitionRate 0.1\n"))
+    assert pc.problem_file(pc.Cell("hotel", "pgs", 1024, "default"))[1].endswith(
+        "perceive 0.95\nbringSuccess 1.0\nactivation -6\ndiscount 0.99\nfDiscount 0.5\n"
+        "PGSAlpha 10\ntransitionRate 0.1\nentropy 0.5\n")
+    rage = pc.Cell("hotel", "rage", 64, "p50")
+    opt = dict(zip(*[iter(pc.cpp_args(rage, 3, "p", "o"))] * 2))
+    assert (opt["--problem"], opt["--rolloutKnowledge"], opt["--fTable"]) == ("hotel", "3", "1")
+    cmd = pc.ours_command(rage, 3, 0, "x.json", None, "py")
+    assert cmd[cmd.index("--domain") + 1] == "hotel" and cmd[cmd.index("--setting") + 1] == "p50"
+    assert cmd[cmd.index("--transition-rate") + 1] == "0.1"
+    assert "--transition-rate" not in pc.ours_command(pc.Cell("assembly", "rage", 64, "default"),
+                                                      3, 0, "x.json", None, "py")
+
+
 def test_cpp_configuration():
     m = pc.Cell("maintenance", "rage", 1024, "low")
     args = pc.cpp_args(m, 7, "p.prob", "o.txt")
@@ -131,8 +164,10 @@ def test_cpp_configuration():
 
 def test_patches(tmp_path):
     src = fake_rageplan(str(tmp_path / "rp"))
-    assert pc.apply_patches(src) == ["glue", "q27", "steps", "steps_tree", "steps_rollout",
-                                     "steps_search"]
+    assert pc.apply_patches(src) == ["glue", "q27", "hotel_reset", "steps", "steps_tree",
+                                     "steps_rollout", "steps_search"]
+    assert ("state->po_objects.clear(); state->p_empty.clear();"
+            in open(os.path.join(src, "hotel_robot.cpp")).read())
     assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
     assert "state->po_truck.clear();" in open(os.path.join(src, "assembly_robot.cpp")).read()
     mcts = open(os.path.join(src, "mcts.cpp")).read()
