@@ -4,6 +4,9 @@
       RESULTS_DIR/figures/fig1_maintenance.png  (a) POMCP, (b) RAGE [, (c) PGS]: average
           discounted return vs simulations, one curve per worker expertise
       RESULTS_DIR/figures/fig3_assembly.png     RAGE vs POMCP (vs PGS) on Assembly
+      RESULTS_DIR/figures/hotel_ecmr.png        the insect hotel beside the authors' ECMR
+          curves (ecmr_hotel.json; their "RAGE" is our PGS) and any peer_cpp_*.json
+          side-by-side points in RESULTS_DIR (docs/hotel.md#the-ecmr-study)
       RESULTS_DIR/figures/<domain>_<setting>.png  every other (domain, setting) found:
           each planner's return vs simulations (a user's own domain, Tiger, RockSample)
       RESULTS_DIR/table1.md                     Table 1: best return per planner/problem,
@@ -36,6 +39,10 @@ DODGE = 0.07          # octaves between our curves at the same budget
 # ---- data -------------------------------------------------------------------------------
 PACKAGED_PAPER_RESULTS = os.path.join(                      # airec_jax/data/
     os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "paper_results.json")
+
+
+PACKAGED_ECMR_HOTEL = os.path.join(os.path.dirname(PACKAGED_PAPER_RESULTS), "ecmr_hotel.json")
+HOTEL_ECMR_SETTINGS = (("p50", 0.50), ("p65", 0.65), ("p75", 0.75), ("p85", 0.85))
 
 
 def find_paper_results() -> Optional[str]:
@@ -304,6 +311,81 @@ def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "
     return path
 
 
+def load_peer_points(results_dir: str) -> dict:
+    """{(domain, setting, planner, "cpp"|"ours"): [(sims, mean, se)]} from the
+    ``peer_cpp*.json`` files of scripts/peer_cpp.py in ``results_dir``."""
+    out = {}
+    if not os.path.isdir(results_dir):
+        return out
+    for name in sorted(os.listdir(results_dir)):
+        if not (name.startswith("peer_cpp") and name.endswith(".json")):
+            continue
+        with open(os.path.join(results_dir, name)) as fh:
+            doc = json.load(fh)
+        for c in doc.get("cells", []):
+            for side in ("cpp", "ours"):
+                r = c.get(side) or {}
+                if r.get("discounted_return_mean") is None:
+                    continue
+                out.setdefault((c["domain"], c["setting"], c["planner"], side), []).append(
+                    (int(c["sims"]), float(r["discounted_return_mean"]),
+                     float(r["discounted_return_se"])))
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def plot_hotel(data: dict, ecmr: Optional[dict], path: str, meta: str = "",
+               peer: Optional[dict] = None) -> str:
+    """The insect hotel, one panel per ECMR perception accuracy: our POMCP, PGS and RAGE
+    (solid), the authors' ECMR curves (dashed; their "R" = RAGE without IRE = our PGS,
+    drawn in PGS's colour) and the peer_cpp points (C++ run here, hollow; ours, filled
+    diamonds-outlined)."""
+    from matplotlib.lines import Line2D
+    plt = _plt()
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.6), sharey=True)
+    peer = peer or {}
+    xs_all = []
+    for ax, (setting, acc) in zip(axes, HOTEL_ECMR_SETTINGS):
+        xs = []
+        for j, planner in enumerate(("pomcp", "pgs", "rage")):
+            colour = PLANNER_COLOURS[planner]
+            pts = data.get(("hotel", setting, planner), [])
+            _draw_ours(ax, pts, colour, PLANNER_MARKERS[planner], None, DODGE * (j - 1))
+            theirs = paper_curve(ecmr, "hotel", planner, setting)
+            _draw_paper(ax, theirs, colour)
+            for side, mk, fill in (("cpp", "o", "none"), ("ours", "D", colour)):
+                pp = peer.get(("hotel", setting, planner, side), [])
+                if pp:
+                    px, py, pe = zip(*pp)
+                    px = [x * 2.0 ** (DODGE * (1.5 if side == "ours" else -1.5)) for x in px]
+                    ax.errorbar(px, py, yerr=pe, color=colour, marker=mk, mfc=fill,
+                                markersize=7, linestyle="none", capsize=3, zorder=4)
+                    xs += list(px)
+            xs += [p[0] for p in pts] + [p[0] for p in theirs]
+        xs_all += xs
+        _setup_axis(ax, xs)
+        ax.set_title(f"perceive {acc:.2f} (setting {setting})", fontsize=11)
+        _no_data(ax, any(data.get(("hotel", setting, p)) for p in ("pomcp", "pgs", "rage")),
+                 drew_any=bool(xs))
+    axes[0].set_ylabel("Avg. discounted return")
+    handles = [Line2D([], [], color=PLANNER_COLOURS[p], linewidth=1.6, marker=PLANNER_MARKERS[p],
+                      label=l) for p, l in (("pomcp", "POMCP"), ("pgs", "PGS (their \"RAGE\", "
+                                                                    "fTable 0)"),
+                                            ("rage", "RAGE (PGS + IRE; ours only)"))]
+    handles += [Line2D([], [], color="0.2", linewidth=1.6, label="ours, sweep (mean \u00b1 SE)"),
+                Line2D([], [], color="0.2", linewidth=1.3, linestyle="--", alpha=0.55,
+                       label="authors' ECMR files (\u00b1 SE band; start-state leak)"),
+                Line2D([], [], color="0.2", marker="o", mfc="none", linestyle="none",
+                       label="C++ run here, leak patched (peer_cpp)"),
+                Line2D([], [], color="0.2", marker="D", linestyle="none",
+                       label="ours beside it (peer_cpp)")]
+    fig.legend(handles=handles, loc="lower center", ncol=4, frameon=False, fontsize=9)
+    fig.suptitle("Insect hotel" + (f"  ({meta})" if meta else ""), fontsize=12)
+    fig.tight_layout(rect=(0, 0.12, 1, 0.95))
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
 def _save(fig, path):
     """savefig into memory, then write atomically (no half-written PNG on a kill)."""
     import io
@@ -438,6 +520,11 @@ def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
     fig_dir = os.path.join(results_dir, "figures")
     domains = {k[0] for k in data}
     written = []
+    peer = load_peer_points(results_dir)
+    if "hotel" in domains or any(k[0] == "hotel" for k in peer):
+        ecmr = load_paper(PACKAGED_ECMR_HOTEL if os.path.isfile(PACKAGED_ECMR_HOTEL) else None)
+        written.append(plot_hotel(data, ecmr, os.path.join(fig_dir, "hotel_ecmr.png"), meta,
+                                  peer))
     if "maintenance" in domains:
         written.append(plot_maintenance(
             data, paper, os.path.join(fig_dir, "fig1_maintenance.png"), meta))
