@@ -188,3 +188,24 @@ def test_intentions():
     assert np.asarray(D.intentions(waiting)).tolist() == [1, 2]
     fine = blocked.at[H.RES].set(H.OK)
     assert np.asarray(D.intentions(fine)).tolist() == [1, -1]
+
+
+def test_accuracy_half_carries_no_information():
+    """At a = 0.5 no container, type or part probability is ever certain, so every bring
+    scores -10 (docs/hotel.md#differences-and-quirks); the depth cap at gamma 0.99 is 458."""
+    from airec_jax.config import horizon
+    p = D.make_params(accuracy=0.5)
+    d = jnp.arange(-100, 101, dtype=jnp.int32)
+    assert bool(jnp.all(jax.vmap(H.evidence_uncertain, in_axes=(0, None))(d, p)))
+    s = D.initial_state(0, jnp.zeros(5, jnp.int32))
+    keys = jax.random.split(jax.random.PRNGKey(5), 64)
+    for _ in range(6):                 # perceive and inspect: the likelihoods stay equal
+        s = D.step(keys[0], s, jnp.int32(H.PERCEIVE), p)[0]
+        s = D.step(keys[1], s, jnp.int32(H.INSPECT_CONTAINERS), p)[0]
+    f = D.unpack(s)
+    assert bool(jnp.all(H.assembled_uncertain(f["la"], f["lna"])))
+    s = s.at[H.ACT].set(H.WAIT).at[H.ASM0:H.ASM0 + 5].set(0).at[H.STOCK0:H.STOCK0 + 5].set(0)
+    for k in range(5):
+        r = np.asarray(_steps()(keys, s, jnp.int32(H.BRING0 + k), p)[2])
+        assert np.all(r == -10.0)
+    assert horizon(D.discount) == 458
