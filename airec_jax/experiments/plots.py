@@ -312,17 +312,29 @@ def plot_problem(data: dict, domain: str, setting: str, path: str, meta: str = "
 
 
 def load_peer_points(results_dir: str) -> dict:
-    """{(domain, setting, planner, "cpp"|"ours"): [(sims, mean, se)]} from the
-    ``peer_cpp*.json`` files of scripts/peer_cpp.py in ``results_dir``."""
+    """{(domain, setting, planner, "cpp"|"ours"): [(sims, mean, se)]} from the JSON files
+    directly in ``results_dir``: the ``peer_cpp*.json`` of scripts/peer_cpp.py (both
+    sides) and single runs of ``airec run --json`` (ours)."""
     out = {}
     if not os.path.isdir(results_dir):
         return out
     for name in sorted(os.listdir(results_dir)):
-        if not (name.startswith("peer_cpp") and name.endswith(".json")):
+        if not name.endswith(".json"):
             continue
-        with open(os.path.join(results_dir, name)) as fh:
-            doc = json.load(fh)
-        for c in doc.get("cells", []):
+        try:
+            with open(os.path.join(results_dir, name)) as fh:
+                doc = json.load(fh)
+        except (OSError, ValueError):
+            continue
+        if not isinstance(doc, dict):
+            continue
+        if all(k in doc for k in ("domain", "setting", "planner", "sims",
+                                  "discounted_return_mean", "discounted_return_se")):
+            out.setdefault((doc["domain"], doc["setting"], doc["planner"], "ours"), []).append(
+                (int(doc["sims"]), float(doc["discounted_return_mean"]),
+                 float(doc["discounted_return_se"])))
+            continue
+        for c in doc.get("cells", []) if name.startswith("peer_cpp") else []:
             for side in ("cpp", "ours"):
                 r = c.get(side) or {}
                 if r.get("discounted_return_mean") is None:
@@ -377,7 +389,7 @@ def plot_hotel(data: dict, ecmr: Optional[dict], path: str, meta: str = "",
                 Line2D([], [], color="0.2", marker="o", mfc="none", linestyle="none",
                        label="C++ run here, leak patched (peer_cpp)"),
                 Line2D([], [], color="0.2", marker="D", linestyle="none",
-                       label="ours beside it (peer_cpp)")]
+                       label="ours beside it (peer_cpp, airec run)")]
     fig.legend(handles=handles, loc="lower center", ncol=4, frameon=False, fontsize=9)
     fig.suptitle("Insect hotel" + (f"  ({meta})" if meta else ""), fontsize=12)
     fig.tight_layout(rect=(0, 0.12, 1, 0.95))

@@ -39,9 +39,14 @@ def test_hotel_figure(tmp_path):
                        "cpp": {"discounted_return_mean": -5.0, "discounted_return_se": 1.0},
                        "ours": {"discounted_return_mean": -6.0, "discounted_return_se": 1.2}}]}
     (tmp_path / "peer_cpp_p85.json").write_text(json.dumps(peer))
+    run = {"domain": "hotel", "setting": "p85", "planner": "rage", "sims": 1024,
+           "discounted_return_mean": -4.0, "discounted_return_se": 0.9}
+    (tmp_path / "rage_p85_1024.json").write_text(json.dumps(run))
+    (tmp_path / "other.json").write_text("[1, 2]")
     assert plots.load_peer_points(str(tmp_path)) == {
         ("hotel", "p85", "pgs", "cpp"): [(1024, -5.0, 1.0)],
-        ("hotel", "p85", "pgs", "ours"): [(1024, -6.0, 1.2)]}
+        ("hotel", "p85", "pgs", "ours"): [(1024, -6.0, 1.2)],
+        ("hotel", "p85", "rage", "ours"): [(1024, -4.0, 0.9)]}
     written = plots.make_all(str(tmp_path))
     fig = tmp_path / "figures" / "hotel_ecmr.png"
     assert str(fig) in written and fig.stat().st_size > 10_000
