@@ -293,7 +293,7 @@ def cmd_plot(args):
         print("the package's paper_results.json is missing (a broken install?); "
               "plotting without the paper's values")
     warnings = plot_warnings(args.results)
-    if not plots.load_results(args.results):
+    if not plots.load_results(args.results) and not plots.load_peer_points(args.results):
         for line in warnings:
             sys.stderr.write(line + "\n")
         fail(f"no usable cells in {args.results!r} (no {os.path.join('cells', '*.json')} "

@@ -376,8 +376,9 @@ def plot_hotel(data: dict, ecmr: Optional[dict], path: str, meta: str = "",
         xs_all += xs
         _setup_axis(ax, xs)
         ax.set_title(f"perceive {acc:.2f} (setting {setting})", fontsize=11)
-        _no_data(ax, any(data.get(("hotel", setting, p)) for p in ("pomcp", "pgs", "rage")),
-                 drew_any=bool(xs))
+        if not any(data.get(("hotel", setting, p)) for p in ("pomcp", "pgs", "rage")):
+            ax.text(0.5, 0.04, "no sweep results of ours yet", transform=ax.transAxes,
+                    ha="center", va="bottom", color="0.45", fontsize=9)
     axes[0].set_ylabel("Avg. discounted return")
     handles = [Line2D([], [], color=PLANNER_COLOURS[p], linewidth=1.6, marker=PLANNER_MARKERS[p],
                       label=l) for p, l in (("pomcp", "POMCP"), ("pgs", "PGS (their \"RAGE\", "

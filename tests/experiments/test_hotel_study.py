@@ -50,3 +50,21 @@ def test_hotel_figure(tmp_path):
     written = plots.make_all(str(tmp_path))
     fig = tmp_path / "figures" / "hotel_ecmr.png"
     assert str(fig) in written and fig.stat().st_size > 10_000
+
+
+def test_plot_cli_draws_a_folder_of_peer_checks_only(tmp_path):
+    """`airec plot` on a folder holding only peer_cpp / airec-run JSONs (results/hotel)."""
+    import subprocess
+    import sys
+    run = {"domain": "hotel", "setting": "p50", "planner": "rage", "sims": 1024,
+           "discounted_return_mean": -20.0, "discounted_return_se": 2.0}
+    (tmp_path / "rage_p50.json").write_text(json.dumps(run))
+    res = subprocess.run([sys.executable, "-m", "airec_jax.cli", "plot", str(tmp_path)],
+                         capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "figures" / "hotel_ecmr.png").is_file()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = subprocess.run([sys.executable, "-m", "airec_jax.cli", "plot", str(empty)],
+                         capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert res.returncode == 2 and "no usable cells" in res.stderr
