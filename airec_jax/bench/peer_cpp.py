@@ -45,6 +45,11 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   old ones, and then reads the old ones (docs/hotel.md#differences-and-quirks); clear
   both first, so every episode and every initial particle starts from P(A) = 0.5 and
   P(empty) = 0.5 like ours.
+* ``hotel_ftable``: ``HOTEL_ROBOT::initializeFTable`` adds entries for bring black and bring
+  yellow under features 5 and 6 of a five-feature table; the feature revision then writes
+  past its array of five and ``--fTable 1`` aborts (heap corruption) in the first search.
+  Drop those two entries, which the revision never reads: bring black and yellow are always
+  allowed, as in our model (docs/hotel.md#ire). POMCP and PGS do not use the table.
 * ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
   ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and the
   searches (``SelectAction`` calls of ``experiment.cpp``: one per real step), and print
@@ -66,7 +71,7 @@ import subprocess
 REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
                   "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h",
                   "hotel_robot.cpp")
-PATCH_VERSION = "4"          # bump when PATCHES change, so old cached builds are not reused
+PATCH_VERSION = "5"          # bump when PATCHES change, so old cached builds are not reused
 CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
 EXE_NAME = "rageplan"
 CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)
@@ -112,6 +117,12 @@ PATCHES = (
           "// airec_jax peer patch: docs/hotel.md#differences-and-quirks",
           "pooled start states keep (and read) the previous state's hotel-type record and "
           "P(empty) values (docs/hotel.md#differences-and-quirks)"),
+    Patch("hotel_ftable", "hotel_robot.cpp",
+          "        ftable.addEntry(A_BRING_PARTS + f, f + NumTypes);",
+          "        if (f + NumTypes < NumFeatures) // airec_jax peer patch: docs/hotel.md#ire\n"
+          "            ftable.addEntry(A_BRING_PARTS + f, f + NumTypes);",
+          "bring black/yellow name features past the table; the revision writes out of "
+          "bounds and RAGE aborts (docs/hotel.md#ire)"),
     Patch("steps", "mcts.cpp", '#include "mcts.h"\n',
           '#include "mcts.h"\n#include <cstdio>\n'
           "// airec_jax peer patch: count the simulated steps, report them at exit.\n"

@@ -35,6 +35,12 @@ struct H { int NumTypes; std::vector<int> po_objects; std::vector<double> p_empt
 void create(H* state, int NumTypes) {
     state->NumTypes = NumTypes;
 }
+struct FT { void addEntry(int a, int f) {} };
+void table(FT& ftable, int NumContainers, int NumTypes, int NumFeatures, int A_BRING_PARTS) {
+    for(int f = 0; f < NumContainers; f++){
+        ftable.addEntry(A_BRING_PARTS + f, f + NumTypes);
+    }
+}
 """
 MCTS_CPP = """#include "mcts.h"
 struct Sim { bool Step(int& s, int a, int& o, double& r) const { return s == a && o < r; } };
@@ -164,8 +170,9 @@ def test_cpp_configuration():
 
 def test_patches(tmp_path):
     src = fake_rageplan(str(tmp_path / "rp"))
-    assert pc.apply_patches(src) == ["glue", "q27", "hotel_reset", "steps", "steps_tree",
-                                     "steps_rollout", "steps_search"]
+    assert pc.apply_patches(src) == ["glue", "q27", "hotel_reset", "hotel_ftable", "steps",
+                                     "steps_tree", "steps_rollout", "steps_search"]
+    assert "if (f + NumTypes < NumFeatures)" in open(os.path.join(src, "hotel_robot.cpp")).read()
     assert ("state->po_objects.clear(); state->p_empty.clear();"
             in open(os.path.join(src, "hotel_robot.cpp")).read())
     assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
