@@ -7,8 +7,9 @@
 
 SOURCE_DIR is a local copy of the folder src/rageplan of DFKI-NI/intention_recognition_ros
 (nothing of it enters this repository). It is copied to ~/.cache/airec_jax/peer_cpp/<hash>
-(--cache-dir), patched there (Assembly's two per-truck glue flags set to true, and the
-start-state reset of docs/models.md#assembly-differences-and-quirks) and built with g++ -O3
+(--cache-dir), patched there (Assembly's two per-truck glue flags set to true, the
+start-state reset of docs/models.md#assembly-differences-and-quirks, the hotel's start-state
+reset and its IRE table fix of docs/hotel.md, and step counters) and built with g++ -O3
 (no ROS needed). Then, per cell and repeat, the C++ runs (taskset --cpp-core), then ours
 (`airec run`, one JAX CPU device, taskset --our-core), alternating; the fastest wall time
 of the repeats is kept. Ours is timed without compilation (reported apart). It prints, per
