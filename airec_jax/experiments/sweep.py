@@ -50,7 +50,8 @@ from airec_jax.io import check_output_dir, write_json_atomic
 from airec_jax.options import ConfigError
 from airec_jax.experiments.sweep_cells import (CSV_COLUMNS, EPISODE_ARRAYS, EPISODE_COLUMNS,  # noqa: F401
                                    SCHEMA_VERSION,
-                                   Cell, cell_differences, cell_path, check_cell_file,
+                                   Cell, cell_differences, cell_file_name, cell_path,
+                                   check_cell_file,
                                    classify, collect, config_hash, describe_differences,
                                    merge_parts, order_cells, read_cell_file,
                                    read_summary_csv, schema_of, write_summary_csv)

@@ -112,10 +112,15 @@ def order_cells(cells: Iterable[Cell]) -> list:
                                         c.planner, c.setting))
 
 
-def cell_path(out: str, cell: Cell) -> str:
-    """OUT/cells/<name>.json, with every character a file name may not hold on some
+def cell_file_name(name: str) -> str:
+    """The file name of cell ``name``: every character a file name may not hold on some
     system (a user domain's ``package.module:Name`` has a ':') written as '_'."""
-    return os.path.join(out, "cells", re.sub(r"[^A-Za-z0-9._+-]", "_", cell.name) + ".json")
+    return re.sub(r"[^A-Za-z0-9._+-]", "_", name) + ".json"
+
+
+def cell_path(out: str, cell: Cell) -> str:
+    """OUT/cells/<cell_file_name(cell.name)>."""
+    return os.path.join(out, "cells", cell_file_name(cell.name))
 
 
 def read_cell_file(path: str):

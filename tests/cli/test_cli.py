@@ -35,7 +35,7 @@ def test_run_json(tmp_path):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--domain", "bogus"], "allowed: assembly, maintenance, rocksample, tiger"),
+    (["--domain", "bogus"], "allowed: assembly, hotel, maintenance, rocksample, tiger"),
     (["--domain", "maintenance", "--setting", "extreme"], "allowed: low, medium, high"),
     (["--domain", "tiger", "--planner", "mcts"], "planner must be one of pomcp, pgs, rage"),
     (["--domain", "tiger", "--sims", "0"], "sims must be a positive integer"),

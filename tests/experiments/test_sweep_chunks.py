@@ -48,10 +48,21 @@ def assert_same_cell(merged: dict, fresh: dict):
 
 
 def cells(out):
+    """{cell name: file} of OUT/cells, keyed by the name each record holds (a file name
+    spells a user domain's ':' as '_'; the sweep's messages use the name)."""
     d = os.path.join(out, "cells")
-    return {f[:-5]: os.path.join(d, f) for f in os.listdir(d)
-            if f.endswith(".json") and not f.startswith(".")} \
-        if os.path.isdir(d) else {}
+    if not os.path.isdir(d):
+        return {}
+    found = {}
+    for f in os.listdir(d):
+        if f.endswith(".json") and not f.startswith("."):
+            path = os.path.join(d, f)
+            try:
+                with open(path) as fh:
+                    found[json.load(fh).get("cell_name", f[:-5])] = path
+            except (OSError, ValueError):
+                found[f[:-5]] = path
+    return found
 
 
 def episodes_on_disk(out):
@@ -305,7 +316,7 @@ def test_a_hand_edited_cell_is_redone_not_summed(fresh, tmp_path):
     os.makedirs(out / "cells")
     for name, rec in fresh.items():
         rec = dict(rec, discounted_return_mean=999.0)
-        with open(out / "cells" / f"{name}.json", "w") as f:
+        with open(out / "cells" / sweep.cell_file_name(name), "w") as f:
             json.dump(rec, f)
     dry = airec_in_process(*sweep_args(tmp_path / "c.toml", out, "--dry-run"))
     assert dry.returncode == 0, dry.stderr
