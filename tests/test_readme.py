@@ -32,9 +32,13 @@ def expected_lines(code: str) -> list:
 
 @pytest.mark.slow
 def test_readme_python_example_prints_what_it_says():
-    code = readme_example()
+    _prints_what_it_says(readme_example(), 4)
+
+
+def _prints_what_it_says(code: str, lines: int):
+    """Run a README example; it prints the ``lines`` lines its ``# ->`` comments show."""
     want = expected_lines(code)
-    assert len(want) == 4, want
+    assert len(want) == lines, want
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         exec(compile(code, "README.md", "exec"), {})
@@ -75,16 +79,7 @@ def tables_section() -> str:
 def test_readme_tables_example_prints_what_it_says():
     """The machine-repair tables: POMCP and the random floor at 256 sims, 50 episodes
     (two executables of their own: slow)."""
-    code = re.findall(r"```python\n(.*?)```", tables_section(), re.S)[0]
-    want = expected_lines(code)
-    assert len(want) == 2, want
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        exec(compile(code, "README.md", "exec"), {})
-    got = buf.getvalue().splitlines()
-    assert len(got) == len(want), got
-    for g, w in zip(got, want):
-        assert _words(g) == _words(w) and _numbers(g, w), (g, w)
+    _prints_what_it_says(re.findall(r"```python\n(.*?)```", tables_section(), re.S)[0], 2)
 
 
 def test_readme_tables_commands_play_what_it_says(tmp_path):
