@@ -125,6 +125,10 @@ def run_ours(cell, args, workdir):
     return out
 
 
+def _ratio(x):
+    return "-" if x is None else f"{x:.2f}"
+
+
 def fmt_ret(m, se):
     return f"{m:8.2f} +- {se:5.2f}"
 
@@ -167,6 +171,11 @@ def main(argv=None):
                   f"(+{our_runs[-1]['compile_seconds']:.1f} s compile)", file=sys.stderr, flush=True)
         cpp_wall = pc.summarise([c["wall_seconds"] for c in cpp_runs])
         our_wall = pc.summarise([o["wall_seconds"] for o in our_runs])
+        # CPU seconds beside wall: on a shared core they are what stays comparable (a
+        # build of ours from before cpu_seconds existed gives None).
+        our_cpus = [o.get("cpu_seconds") for o in our_runs]
+        cpp_cpu = pc.summarise([c["cpu_seconds"] for c in cpp_runs])
+        our_cpu = pc.summarise(our_cpus) if None not in our_cpus else None
         c0, o0 = cpp_runs[0], our_runs[0]
         results.append({
             "cell": cell.name, "domain": cell.domain, "setting": cell.setting,
@@ -174,13 +183,17 @@ def main(argv=None):
             "cpp_wall_seconds": cpp_wall, "our_wall_seconds": our_wall,
             "our_compile_seconds": [o["compile_seconds"] for o in our_runs],
             "ratio_ours_over_cpp": our_wall / cpp_wall,
+            "cpp_cpu_seconds": cpp_cpu, "our_cpu_seconds": our_cpu,
+            "cpu_ratio_ours_over_cpp": our_cpu / cpp_cpu if our_cpu and cpp_cpu else None,
             "cpp": {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
+                    "cpu_seconds": [c["cpu_seconds"] for c in cpp_runs],
                     **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
                                           "undiscounted_return_mean", "undiscounted_return_se",
                                           "terminated", "episode_returns",
                                           "episode_undiscounted_returns")},
                     "command": c0["command"]},
             "ours": {"wall_seconds": [o["wall_seconds"] for o in our_runs],
+                     "cpu_seconds": our_cpus,
                      **{k: o0.get(k) for k in ("discounted_return_mean", "discounted_return_se",
                                                "undiscounted_return_mean",
                                                "undiscounted_return_se", "terminal_fraction",
@@ -191,19 +204,21 @@ def main(argv=None):
         })
 
     shutil.rmtree(work_root, ignore_errors=True)
-    head = (f"{'cell':34s} {'C++ s':>8s} {'ours s':>8s} {'compile s':>9s} {'ours/C++':>8s}  "
-            f"{'C++ return':>17s}  {'our return':>17s}")
+    head = (f"{'cell':34s} {'C++ s':>8s} {'ours s':>8s} {'compile s':>9s} {'ours/C++':>8s} "
+            f"{'CPU o/C':>7s}  {'C++ return':>17s}  {'our return':>17s}")
     print(f"\n{args.episodes} episodes, fastest of {args.repeats} alternating runs; "
           f"C++ on core {args.cpp_core}, ours on core {args.our_core} (one JAX CPU device)")
     print(head, "-" * len(head), sep="\n")
     for r in results:
         c, o = r["cpp"], r["ours"]
         print(f"{r['cell']:34s} {r['cpp_wall_seconds']:8.2f} {r['our_wall_seconds']:8.2f} "
-              f"{max(r['our_compile_seconds']):9.1f} {r['ratio_ours_over_cpp']:8.2f}  "
+              f"{max(r['our_compile_seconds']):9.1f} {r['ratio_ours_over_cpp']:8.2f} "
+              f"{_ratio(r['cpu_ratio_ours_over_cpp']):>7s}  "
               f"{fmt_ret(c['discounted_return_mean'], c['discounted_return_se'])}  "
               f"{fmt_ret(o['discounted_return_mean'], o['discounted_return_se'])}")
     print("(returns: discounted, mean +- SE over episodes; compile s: the largest of the "
-          "repeats, excluded from ours s)")
+          "repeats, excluded from ours s; CPU o/C: ours / C++ by process CPU seconds, "
+          "fastest of the repeats each)")
 
     if args.json:
         doc = {

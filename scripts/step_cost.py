@@ -81,16 +81,20 @@ def compiled_stream(dom, cfg, knobs, keys, params, lanes, group, doubled=()):
         phases.set_doubled(())
 
 
-def fastest(compiled, keys, params, knobs, repeats, warm=True):
-    """(fastest wall seconds of ``repeats`` runs, the last run's results); a first,
-    untimed run if ``warm``."""
+CLOCK = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def fastest(compiled, keys, params, knobs, repeats, warm=True, clock="wall"):
+    """(fastest seconds of ``repeats`` runs by ``clock``, the last run's results); a
+    first, untimed run if ``warm``. clock "cpu" is the process's CPU time (all threads),
+    which other load on the core does not inflate."""
     out = jax.block_until_ready(compiled(keys, params, knobs)) if warm else None
-    walls = []
+    now, times = CLOCK[clock], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = now()
         out = jax.block_until_ready(compiled(keys, params, knobs))
-        walls.append(time.perf_counter() - t0)
-    return min(walls), out
+        times.append(now() - t0)
+    return min(times), out
 
 
 def cell_args(domain, planner, episodes):
@@ -118,7 +122,7 @@ def measure_cell(name, args, cpp_exe):
     row.update(tree_steps=tree_steps, rollout_steps=rollout_steps, sim_steps=total)
 
     base_c = compiled_stream(dom, cfg, knobs, keys, params, lanes, group)
-    base, out = fastest(base_c, keys, params, knobs, args.repeats)
+    base, out = fastest(base_c, keys, params, knobs, args.repeats, clock=args.clock)
     same = np.array_equal(np.asarray(out.discounted_return), np.asarray(ref.discounted_return))
     if not same:
         fail(f"{name}: the counting replay's returns differ from the timed run's")
@@ -143,8 +147,9 @@ def measure_cell(name, args, cpp_exe):
         # Alternate base and variant runs (the machine drifts); keep the fastest of each.
         t = float("inf")
         for _ in range(args.repeats):
-            t = min(t, fastest(c, keys, params, knobs, 1, warm=False)[0])
-            base = min(base, fastest(base_c, keys, params, knobs, 1, warm=False)[0])
+            t = min(t, fastest(c, keys, params, knobs, 1, warm=False, clock=args.clock)[0])
+            base = min(base, fastest(base_c, keys, params, knobs, 1, warm=False,
+                                     clock=args.clock)[0])
         split[ph] = t
         print(f"  {ph:15s} doubled {t:8.3f} s", flush=True)
     row["ours_seconds"] = base
@@ -158,7 +163,7 @@ def measure_cell(name, args, cpp_exe):
         for i in range(args.repeats):
             cpp = pc.run_cpp(cpp_exe, cell, episodes,
                              os.path.join(args.workdir, f"{name}-{i}"), None)
-            walls.append(cpp["wall_seconds"])
+            walls.append(cpp["cpu_seconds" if args.clock == "cpu" else "wall_seconds"])
         if "tree_steps" not in cpp:
             fail("the C++ build does not count its steps (rebuild: its patches changed)")
         cpp_total = cpp["tree_steps"] + cpp["rollout_steps"]
@@ -219,6 +224,10 @@ def main():
                     help="episodes per cell (seed 0), ours and the C++'s (default: "
                          f"{', '.join(f'{d} {n}' for d, n in EPISODES.items())})")
     ap.add_argument("--repeats", type=int_arg("repeats", 1), default=2)
+    ap.add_argument("--clock", choices=sorted(CLOCK), default="wall",
+                    help="what every time is: wall seconds (an idle core) or process CPU "
+                         "seconds (ours and the C++'s alike; for a core shared with other "
+                         "work)")
     ap.add_argument("--phases", default=",".join(phases.PHASES),
                     help=f"comma list of phases to double ({', '.join(phases.PHASES)}); "
                          "empty: none")
@@ -266,6 +275,7 @@ def main():
         from airec_jax.play.runner import environment
         write_json_atomic(args.json, {
             "command": " ".join(sys.argv), "episodes_seed": 0, "repeats": args.repeats,
+            "clock": args.clock,
             "rows": rows, "plan_latency": latency, **environment(),
             "cpu": platform.processor() or platform.machine(),
             "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat()})

@@ -67,7 +67,7 @@ def test_evaluate_equals_run_cell_and_cli(cli_record, tiger_eval):
     assert s["episode_returns"] == cli_record["episode_returns"]
     assert s["episode_steps"] == cli_record["episode_steps"]
     assert list(s) == [k for k in cli_record]          # same keys, same order
-    timing = {"wall_seconds", "compile_seconds", "sims_per_second", "devices",
+    timing = {"wall_seconds", "cpu_seconds", "compile_seconds", "sims_per_second", "devices",
               "lanes_per_device", "device", "git_commit"}
     cell = run_cell("tiger", None, "pomcp", SIMS, EPISODES, SEED)
     assert {k: v for k, v in cell.items() if k not in timing} == \

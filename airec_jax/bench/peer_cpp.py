@@ -396,7 +396,10 @@ def parse_cpp_output(text: str, episodes: int | None = None) -> dict:
 
 
 def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None) -> dict:
-    """One timed C++ run of a cell (wall = the process's wall time)."""
+    """One timed C++ run of a cell: wall_seconds (the process's wall time) and
+    cpu_seconds (its user + system CPU time, which other load on the core does not
+    inflate)."""
+    import resource
     import time
     os.makedirs(workdir, exist_ok=True)
     _, text = problem_file(cell)
@@ -405,16 +408,19 @@ def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None)
     cmd = [exe, *cpp_args(cell, episodes, "problem.prob", "summary.txt")]
     if core is not None:
         cmd = ["taskset", "-c", str(core), *cmd]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     with open(os.path.join(workdir, "stdout.txt"), "w") as fh:
         fh.write(res.stdout + res.stderr)
     if res.returncode != 0:
         raise PeerError(f"the C++ planner failed on {cell.name} (exit {res.returncode}; "
                         f"output in {workdir}/stdout.txt)")
     return {**parse_cpp_output(res.stdout, episodes), **parse_step_counts(res.stderr),
-            "wall_seconds": wall, "command": cmd}
+            "wall_seconds": wall, "cpu_seconds": cpu, "command": cmd}
 
 
 _STEPS = re.compile(r"^airec_sim_steps tree=(\d+) rollout=(\d+) searches=(\d+)\s*$", re.M)

@@ -286,7 +286,8 @@ def merge_parts(rec: dict, summary: dict) -> dict:
     the record of episodes 0..m-1, equal to a fresh one in every per-episode list and
     every statistic (:func:`cell_statistics` of the concatenated lists, the code a
     fresh run uses). Both must keep every per-episode list (schema 2: see
-    :func:`schema_of`). wall_seconds and compile_seconds are the sums over the parts;
+    :func:`schema_of`). wall_seconds, cpu_seconds and compile_seconds are the sums over
+    the parts (cpu_seconds None if a part lacks it);
     ``parts`` lists each part's episodes, seconds, batch, commit and device."""
     from airec_jax.model.intentions import concat_columns
     n = rec["episodes"]
@@ -306,6 +307,11 @@ def merge_parts(rec: dict, summary: dict) -> dict:
     merged["wall_seconds"] = float(rec["wall_seconds"]) + float(summary["wall_seconds"])
     merged["compile_seconds"] = float(rec["compile_seconds"]) + \
         float(summary["compile_seconds"])
+    # CPU seconds: the sum when both sides measured them (records from before they were
+    # kept have none), else unknown.
+    cpu = (rec.get("cpu_seconds"), summary.get("cpu_seconds"))
+    merged["cpu_seconds"] = float(cpu[0]) + float(cpu[1]) \
+        if all(_is_number(c) for c in cpu) else None
     parts = (rec.get("parts") or [_part_info(rec, 0)]) + [_part_info(summary, n)]
     merged["parts"] = parts
     # The rate of what ran, as a fresh record gives it: a batched part's rate is its
@@ -321,7 +327,8 @@ def merge_parts(rec: dict, summary: dict) -> dict:
 
 def _part_info(r: dict, first: int) -> dict:
     return {"first_episode": first, "episodes": r["episodes"],
-            "wall_seconds": r.get("wall_seconds"), "compile_seconds": r.get("compile_seconds"),
+            "wall_seconds": r.get("wall_seconds"), "cpu_seconds": r.get("cpu_seconds"),
+            "compile_seconds": r.get("compile_seconds"),
             "batch_cells": r.get("batch_cells", 1),
             "batch_episodes": r.get("batch_episodes"), "batch_sims": _batch_sims(r),
             "git_commit": r.get("git_commit"), "device": r.get("device"),

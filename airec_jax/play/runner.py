@@ -166,6 +166,8 @@ class Evaluation:
     batch_cells: int = 1
     batch_sims: Optional[int] = None        # simulations of the whole batch (None: this)
     batch_episodes: Optional[int] = None    # episodes of the whole batch (None: this)
+    # Process CPU seconds of the play (the batch's, like wall_seconds); None: not measured.
+    cpu_seconds: Optional[float] = None
 
     # The padded per-step traces ([E, T], -1 / 0 after the end), read from the records.
     actions = property(lambda self: self.records["actions"])
@@ -215,7 +217,8 @@ class Evaluation:
             "seed": self.seed, "first_episode": self.first_episode,
             **cell_statistics(arrays),
             **arrays,
-            "wall_seconds": wall, "compile_seconds": self.compile_seconds,
+            "wall_seconds": wall, "cpu_seconds": self.cpu_seconds,
+            "compile_seconds": self.compile_seconds,
             "sims_per_second": total_sims / wall if wall > 0 else float("nan"),
             "lanes_per_device": self.lanes_per_device, "devices": self.devices,
             "batch_cells": self.batch_cells,
@@ -249,25 +252,30 @@ def evaluate(domain, setting: str | None = None,
                                               particles, first_episode, lanes, options)
     if log is not None:
         log("compiling (first run of this configuration only)")
-    res, wall, compile_s, compiled = _play(spec.domain, cfg, keys, params, knobs, lanes)
+    res, (wall, cpu), compile_s, compiled = _play(spec.domain, cfg, keys, params, knobs,
+                                                  lanes)
     return _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode,
-                       spec, cfg, knobs, res, wall, compile_s, compiled)
+                       spec, cfg, knobs, res, wall, compile_s, compiled, cpu_seconds=cpu)
 
 
 def _play(dom, cfg, keys, params, knobs, lanes):
-    """Compile (or reuse) the batch's executable and play it: (result, run seconds,
-    compile seconds, the CompiledBatch)."""
+    """Compile (or reuse) the batch's executable and play it: (result, (run wall
+    seconds, run CPU seconds), compile seconds, the CompiledBatch). The CPU seconds are
+    the process's (every thread's) during the play: unlike wall time they do not grow
+    when other processes share the core, which is what benchmarks on a busy machine
+    compare (scripts/peer_cpp.py --clock cpu)."""
     t0 = time.perf_counter()
     compiled = compile_batch(dom, cfg, keys, params, knobs, lanes=lanes)
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = jax.block_until_ready(compiled(keys, params, knobs))
-    return res, time.perf_counter() - t0, compile_s, compiled
+    return (res, (time.perf_counter() - t0, time.process_time() - c0), compile_s,
+            compiled)
 
 
 def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episode, spec,
                 cfg, knobs, res, wall, compile_s, compiled, batch_cells=1, batch_sims=None,
-                batch_episodes=None):
+                batch_episodes=None, cpu_seconds=None):
     dom = spec.domain
     return Evaluation(
         domain=registry.display_name(domain), setting=setting_name, planner=planner,
@@ -283,7 +291,8 @@ def _evaluation(domain, setting_name, planner, sims, episodes, seed, first_episo
         knobs={k: float(v) for k, v in knobs.items()},
         params={k: float(v) for k, v in dom.make_params(**spec.params).items()},
         records={k: np.asarray(v) for k, v in res.items()}, model=dom,
-        batch_cells=batch_cells, batch_sims=batch_sims, batch_episodes=batch_episodes)
+        batch_cells=batch_cells, batch_sims=batch_sims, batch_episodes=batch_episodes,
+        cpu_seconds=cpu_seconds)
 
 
 def batch_signature(domain, setting: str | None = None,
@@ -348,7 +357,8 @@ def evaluate_cells(requests: list, lanes=None,
     if log is not None:
         log(f"compiling (first run of this configuration only) for {len(parts)} cells, "
             f"{total} episodes")
-    res, wall, compile_s, compiled = _play(spec0.domain, cfg, keys, params, knobs, lanes)
+    res, (wall, cpu), compile_s, compiled = _play(spec0.domain, cfg, keys, params, knobs,
+                                                  lanes)
     batch_sims = int(np.asarray(res.steps).sum()) * int(parts[0][0][3])
     out, start = [], 0
     for args, first, (spec, _, _, _, _) in parts:
@@ -360,7 +370,7 @@ def evaluate_cells(requests: list, lanes=None,
                                episodes, seed, first, spec,
                                cfg, knobs, piece, wall, compile_s, compiled,
                                batch_cells=len(parts), batch_sims=batch_sims,
-                               batch_episodes=total))
+                               batch_episodes=total, cpu_seconds=cpu))
     return out
 
 

@@ -283,3 +283,23 @@ def test_script_build_cached_and_failure(tmp_path):
     broken = fake_rageplan(str(tmp_path / "broken"), main="int main( {\n")
     assert_one_line_error(run_script(broken, "--build-only", "--cache-dir", cache),
                           "build failed", "build.log")
+
+
+def test_run_cpp_reports_the_child_cpu_time(tmp_path):
+    """run_cpp's cpu_seconds is the child's own CPU time: a stand-in planner that burns
+    about 0.3 s of CPU and then sleeps 0.3 s reports its output, a wall time covering
+    both and a CPU time covering the burn but not the sleep."""
+    exe = tmp_path / "fake_planner"
+    out = tmp_path / "stdout.txt"
+    out.write_text(CPP_STDOUT)
+    exe.write_text(f"#!{sys.executable}\nimport time\n"
+                   "t = time.process_time()\n"
+                   "while time.process_time() - t < 0.3: pass\n"
+                   "time.sleep(0.3)\n"
+                   f"print(open({str(out)!r}).read(), end='')\n")
+    exe.chmod(0o755)
+    cell = pc.parse_cells("maintenance-pomcp", sims=1024, setting="medium")[0]
+    res = pc.run_cpp(str(exe), cell, 3, str(tmp_path / "work"), None)
+    assert res["episode_returns"] == [-37.0862, -28.2034, -20.9125]
+    assert res["wall_seconds"] >= 0.6
+    assert 0.25 <= res["cpu_seconds"] <= res["wall_seconds"] - 0.2

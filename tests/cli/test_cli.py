@@ -11,7 +11,8 @@ from tests.helpers import airec_in_process, assert_one_line_cli_error
 REQUIRED = ["domain", "setting", "planner", "sims", "episodes", "seed",
             "discounted_return_mean", "discounted_return_se", "undiscounted_return_mean",
             "undiscounted_return_se", "terminal_fraction", "mean_steps",
-            "belief_empty_episodes", "episode_returns", "wall_seconds", "compile_seconds",
+            "belief_empty_episodes", "episode_returns", "wall_seconds", "cpu_seconds",
+            "compile_seconds",
             "jax_version", "device", "git_commit"]
 
 

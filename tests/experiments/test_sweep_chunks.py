@@ -35,7 +35,7 @@ planners = ["pomcp"]
 sims = [8]
 """
 # Fields that say how and when a record was made, not what it holds.
-EXECUTION_KEYS = {"wall_seconds", "compile_seconds", "sims_per_second", "parts",
+EXECUTION_KEYS = {"wall_seconds", "cpu_seconds", "compile_seconds", "sims_per_second", "parts",
                   "finished_at", "command", "git_commit", "lanes_per_device", "devices",
                   "batch_cells", "batch_episodes", "config_hash", "xla_loops"}
 
@@ -375,3 +375,18 @@ def test_a_merged_cell_reports_the_rate_of_what_ran():
     merged = merge_parts(a, b)
     assert [p["batch_sims"] for p in merged["parts"]] == [320.0, 160.0]
     assert merged["sims_per_second"] == 24.0 and merged["wall_seconds"] == 20.0
+
+
+def test_a_merged_cell_sums_cpu_seconds_only_when_every_part_has_them():
+    """cpu_seconds of a merged cell: the parts' sum; unknown (None) when a part was
+    written before CPU time was kept, never the last part's value alone."""
+    from tests.experiments.test_sweep import fake_summary
+    from airec_jax.experiments.sweep_cells import merge_parts
+    a = dict(fake_summary(sweep.Cell("tiger", "default", "pomcp", 8, 2)), cpu_seconds=3.5)
+    b = dict(fake_summary(sweep.Cell("tiger", "default", "pomcp", 8, 4, first_episode=2)),
+             cpu_seconds=1.25)
+    merged = merge_parts(a, b)
+    assert merged["cpu_seconds"] == 4.75
+    assert [p["cpu_seconds"] for p in merged["parts"]] == [3.5, 1.25]
+    old = {k: v for k, v in a.items() if k != "cpu_seconds"}
+    assert merge_parts(old, b)["cpu_seconds"] is None
