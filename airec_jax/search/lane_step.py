@@ -25,13 +25,24 @@ def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
     s, depth = lane.state, lane.depth
     k_a, k_env = step_keys(lane.k_sim, depth)
     legal = domain.legal_actions(s, params)
-    a_tree = phases.run(
-        "ucb", lambda *x: tree_lib.ucb_rows(*x[:5], knobs["exploration"], *x[5:]),
-        k_a, n, value, nv, legal, vn, vnv)
-    a_roll = phases.run("rollout_policy",
-                        lambda k, st, p: relevance.rollout_action(domain, cfg, k, st, p),
-                        k_a, s, params)
-    a = jnp.where(lane.in_tree, a_tree, a_roll)
+    if cfg.use_pgs_rollout:
+        a_tree = phases.run(
+            "ucb", lambda *x: tree_lib.ucb_rows(*x[:5], knobs["exploration"], *x[5:]),
+            k_a, n, value, nv, legal, vn, vnv)
+        a_roll = phases.run("rollout_policy",
+                            lambda k, st, p: relevance.rollout_action(domain, cfg, k, st, p),
+                            k_a, s, params)
+        a = jnp.where(lane.in_tree, a_tree, a_roll)
+    else:
+        # UCB's tie-break and the uniform rollout draw the same uniforms from the same
+        # key (tree.argmax_random_ties, relevance.uniform_rollout_action): draw them once
+        # and take one argmax over the lane's candidates, the maximal UCB scores in the
+        # tree, the legal actions outside. The same action either way, bit for bit.
+        best = phases.run(
+            "ucb", lambda *x: tree_lib.ucb_ties(*x[:4], knobs["exploration"], *x[4:]),
+            n, value, nv, legal, vn, vnv)
+        a = phases.run("rollout_policy", tree_lib.random_choice, k_a,
+                       jnp.where(lane.in_tree, best, legal))
     s2, z, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
     return a, s2, z, r, term
 

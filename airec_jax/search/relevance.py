@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from airec_jax.search import tree as tree_lib
 from airec_jax.search.tree import argmax_random_ties
 
 
@@ -30,9 +31,7 @@ def shaping_bonus(domain, cfg, knobs, params, state, action, next_state):
 # ---- rollout policies ------------------------------------------------------------------
 def uniform_rollout_action(domain, key, state, params):
     """Uniformly random legal action."""
-    legal = domain.legal_actions(state, params)
-    u = jax.random.uniform(key, (domain.num_actions,))
-    return jnp.argmax(jnp.where(legal, u, -1.0)).astype(jnp.int32)
+    return tree_lib.random_choice(key, domain.legal_actions(state, params))
 
 
 def pgs_scores(domain, key, state, params):

@@ -112,10 +112,21 @@ def q_values(tree: Tree, node):
 
 def argmax_random_ties(key, scores, mask):
     """Index of a maximal masked score, exact ties broken uniformly at random."""
+    return random_choice(key, maximal(scores, mask))
+
+
+def maximal(scores, mask):
+    """bool: the masked entries with the maximal masked score."""
     scores = jnp.where(mask, scores, -jnp.inf)
-    best = scores == jnp.max(scores)
-    u = jax.random.uniform(key, scores.shape)
-    return jnp.argmax(jnp.where(best & mask, u, -1.0)).astype(jnp.int32)
+    return (scores == jnp.max(scores)) & mask
+
+
+def random_choice(key, candidates):
+    """A uniformly random index among ``candidates`` (bool[A], not all False), from
+    the uniforms ``jax.random.uniform(key, (A,))`` (the same draws as the uniform
+    rollout policy's, so one call can serve both)."""
+    u = jax.random.uniform(key, candidates.shape)
+    return jnp.argmax(jnp.where(candidates, u, -1.0)).astype(jnp.int32)
 
 
 def ucb_action(key, tree: Tree, node, legal, exploration):
@@ -130,10 +141,16 @@ def ucb_rows(key, n, value, nv, legal, exploration, virtual=None, virtual_node=N
     ``virtual`` int32[A] / ``virtual_node`` int32[]: visits of simulations still in
     flight (wave-parallel search). They enter the exploration term only (WU-UCT): an
     action being explored looks explored, the mean Q stays that of finished visits."""
+    return random_choice(key, ucb_ties(n, value, nv, legal, exploration, virtual, virtual_node))
+
+
+def ucb_ties(n, value, nv, legal, exploration, virtual=None, virtual_node=None):
+    """bool[A]: the legal actions of maximal UCB1 score (:func:`ucb_rows` before its
+    random tie-break)."""
     ne = n if virtual is None else n + virtual
     nve = nv if virtual_node is None else nv + virtual_node
     q = jnp.where(n > 0, value / jnp.maximum(n, 1), 0.0)
     bonus = exploration * jnp.sqrt(jnp.log(nve.astype(jnp.float32) + 1.0)
                                    / jnp.maximum(ne, 1).astype(jnp.float32))
     scores = jnp.where(ne > 0, q + bonus, UNVISITED_BONUS)
-    return argmax_random_ties(key, scores, legal)
+    return maximal(scores, legal)

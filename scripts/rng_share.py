@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""What the random draws cost in a simulated step: ``scripts/step_cost.py`` run twice,
+with threefry as it is (20 rounds) and with threefry cut to ``--rounds`` rounds.
+
+An experiment, not a planner option: with fewer rounds the "random" numbers are another
+(weaker) stream, so the episodes differ, but each run divides its own time by its own
+counted steps (step_cost counts them with the same lowering in the same process), so the
+two ns-per-step figures compare like with like. The difference bounds what a cheaper
+random stream could buy (the cut keeps some of the cost: ``--rounds`` rounds and the key
+handling). PGS and RAGE episodes change more than POMCP's under the cut (their look-ahead
+reads the draws), so read their figure as a rough share.
+
+  python3 scripts/rng_share.py --cells maintenance-pomcp,maintenance-rage --episodes 20 \\
+      --clock cpu --rounds 4
+
+Each setting runs in its own process (the lowering is process-wide): the full rounds
+first, then the cut, ``--repeats`` times alternating; the fastest of each is kept.
+"""
+import argparse
+import os
+import re
+import runpy
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+STEP_COST = os.path.join(ROOT, "scripts", "step_cost.py")
+_ROW = re.compile(r"^(\S+): .* ours ([\d.]+) s = ([\d.]+) ns per step", re.M)
+
+
+def cut_threefry(rounds: int) -> None:
+    """Register a CPU lowering of threefry2x32 with only ``rounds`` rounds (after the
+    package's own unrolled one, which it replaces)."""
+    sys.path.insert(0, ROOT)
+    import numpy as np
+    from airec_jax.xla import cpu_rng
+    cpu_rng.apply()
+    from jax._src.interpreters import mlir
+    from jax._src.random import threefry2x32 as tf
+
+    rotations = [13, 15, 26, 6, 17, 29, 16, 24] * 3
+
+    def lowering(key1, key2, x1, x2):
+        x = [x1 + key1, x2 + key2]
+        for r in rotations[:rounds]:
+            x = tf.apply_round(x, np.uint32(r))
+        return tuple(x)
+
+    mlir.register_lowering(tf.threefry2x32_p, mlir.lower_fun(lowering, multiple_results=True),
+                           platform="cpu")
+
+
+def child(rounds: int, argv) -> None:
+    if rounds < 20:
+        cut_threefry(rounds)
+    sys.argv = [STEP_COST, *argv]
+    runpy.run_path(STEP_COST, run_name="__main__")
+
+
+def main():
+    ap = argparse.ArgumentParser(prog="rng_share", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", default="maintenance-pomcp,maintenance-rage")
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="cpu")
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="threefry rounds in the cut run (1..19; JAX's is 20)")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="alternating runs of each setting (fastest kept)")
+    ap.add_argument("--child-rounds", type=int, default=None, help=argparse.SUPPRESS)
+    args, rest = ap.parse_known_args()
+    if args.child_rounds is not None:
+        return child(args.child_rounds, rest)
+    if not 1 <= args.rounds <= 19:
+        ap.error(f"--rounds must be in 1..19, got {args.rounds}")
+    if args.episodes < 1 or args.repeats < 1:
+        ap.error("--episodes and --repeats must be positive integers")
+    best = {}
+    for rep in range(args.repeats):
+        for rounds in (20, args.rounds):
+            cmd = [sys.executable, os.path.abspath(__file__), "--child-rounds", str(rounds),
+                   "--cells", args.cells, "--episodes", str(args.episodes), "--clock",
+                   args.clock, "--repeats", "2", "--phases", "", "--no-plan-latency"]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode != 0:
+                sys.exit(f"rng_share: step_cost failed ({rounds} rounds): "
+                         f"{(res.stderr.strip().splitlines() or ['?'])[-1]}")
+            for cell, _, ns in _ROW.findall(res.stdout):
+                key = (cell, rounds)
+                best[key] = min(best.get(key, float("inf")), float(ns))
+                print(f"repeat {rep + 1}: {rounds:2d} rounds  {cell}: {float(ns):.1f} ns "
+                      "per step", flush=True)
+    print(f"\nns per simulated step ({args.clock} clock, fastest of {args.repeats}); "
+          f"threefry at 20 rounds and cut to {args.rounds}")
+    for cell in dict.fromkeys(c for c, _ in best):
+        full, cut = best[(cell, 20)], best[(cell, args.rounds)]
+        print(f"  {cell:34s} {full:8.1f} {cut:8.1f}   the cut saves {100 * (1 - cut / full):4.1f} %")
+
+
+if __name__ == "__main__":
+    main()
