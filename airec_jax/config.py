@@ -35,7 +35,8 @@ class _PlannerConfigMethods:
     One field per ``grid`` and ``static`` option of :data:`airec_jax.options.OPTIONS`
     (its help says what it does), under the option's ``config_field`` name:
     planner, num_simulations (N), num_particles (P), belief_update, shaping_mode,
-    shaping / pgs_rollout / ire (None = the planner's default, for ablations),
+    shaping / pgs_rollout / ire (None = the planner's default, for ablations), rollout
+    (uniform | preferred: the rollout policy where PGS rollouts are off),
     transform_attempts, rejection_rounds, max_depth (None = the discount's horizon),
     expand_after, parallel_sims (W, :mod:`airec_jax.search.lane_search`), rollout_burst (None =
     the domain's; a schedule only: with W = 1 the results are identical for every value,
@@ -58,9 +59,15 @@ class _PlannerConfigMethods:
                                   "at root -> a -> z); use belief_update 'rejection' "
                                   "(its default for random)")
             on = [n for n in ("shaping", "pgs_rollout", "ire") if getattr(self, n)]
+            if self.rollout != "uniform":
+                on.append(f"rollout {self.rollout!r}")
             if on:
                 raise ConfigError(f"planner random has no search: {', '.join(on)} "
                                   "cannot be switched on for it")
+        if self.rollout != "uniform" and self.use_pgs_rollout:
+            raise ConfigError(f"rollout {self.rollout!r} has no effect with PGS rollouts "
+                              f"(planner {self.planner!r} rolls out with PGS); use it with "
+                              "planner pomcp, or with pgs_rollout false (--no-pgs-rollout)")
 
     @property
     def searches(self) -> bool:

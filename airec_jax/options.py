@@ -26,6 +26,7 @@ from typing import Any, Optional
 PLANNERS = ("pomcp", "pgs", "rage", "random")
 BELIEF_UPDATES = ("tree", "rejection")
 SHAPING_MODES = ("incremental", "exact")
+ROLLOUTS = ("uniform", "preferred")
 # The table's cap on sims, for every domain: num_simulations + 1 tree nodes stay below
 # 2^26. A domain's own cap can be lower: its child keys (node * A + a) * O + z are int32,
 # so (sims + 1) * A * O < 2^31 (airec_jax.play.preflight.max_simulations, checked before work).
@@ -201,9 +202,13 @@ OPTIONS = _options(
     Option("shaping", "flag", None, "PGS reward shaping",
            "static", unset="the planner's: on for pgs and rage"),
     Option("pgs_rollout", "flag", None, "the PGS rollout policy (rollouts become "
-           "uniform)", "static", unset="the planner's: on for pgs and rage"),
+           "--rollout's)", "static", unset="the planner's: on for pgs and rage"),
     Option("ire", "flag", None, "IRE feature relevance", "static",
            unset="the planner's: on for rage"),
+    Option("rollout", "choice", "uniform", "the rollout policy where PGS rollouts are "
+           "off (pomcp): uniform (a uniformly random legal action) or preferred (uniform "
+           "over the domain's preferred actions, e.g. RockSample's of Silver & Veness; "
+           "docs/domains.md)", "static", choices=ROLLOUTS),
     Option("transform_attempts", "int", 1000, "attempts per wanted particle transform "
            "(local move)", "static"),
     Option("rejection_rounds", "int", 8, "rounds of P attempts of the rejection update",

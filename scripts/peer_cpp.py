@@ -3,7 +3,8 @@
 
   python scripts/peer_cpp.py SOURCE_DIR [--cells maintenance-pomcp,maintenance-rage,
         assembly-pomcp,assembly-rage] [--sims N] [--episodes 100] [--repeats 2]
-        [--setting medium] [--cpp-core 0] [--our-core 0] [--json PATH]
+        [--setting medium] [--rollout uniform|preferred] [--cpp-only] [--cpp-core 0]
+        [--our-core 0] [--json PATH]
 
 SOURCE_DIR is a local copy of the folder src/rageplan of DFKI-NI/intention_recognition_ros
 (nothing of it enters this repository). It is copied to ~/.cache/airec_jax/peer_cpp/<hash>
@@ -16,8 +17,11 @@ of the repeats is kept. Ours is timed without compilation (reported apart). It p
 cell, both wall times, the ratio ours/C++ and both discounted returns (mean +- SE over
 episodes).
 
-Default budgets: Maintenance 1024 sims, Assembly 8192 sims, hotel 1024 (--sims overrides
-all; a power of two). Hotel cells write the authors' problem file of --setting (hotel.prob
+Default budgets: Maintenance 1024 sims, Assembly 8192 sims, hotel and RockSample 1024
+(--sims overrides all; a power of two). `--rollout preferred` runs the POMCP cells with
+preferred-action rollouts (the C++'s --rolloutKnowledge 2, ours --rollout preferred;
+cell names get a `-preferred` suffix). `--cpp-only` runs the C++ alone (ours comes from a
+sweep, e.g. configs/rocksample_rollouts.toml): no timing ratio, no our-side columns. Hotel cells write the authors' problem file of --setting (hotel.prob
 or ECMR/insectHotel<i>.prob, docs/hotel.md#settings) for the C++ and run ours on the same
 setting. Bad input, a failed build or a failed run: one line, exit 2.
 """
@@ -72,6 +76,11 @@ def parse_args(argv=None):
     ap.add_argument("--setting", default=None,
                     help="Maintenance: low, medium (default), high; hotel: default, "
                          "p50 .. p95 (docs/hotel.md#settings)")
+    ap.add_argument("--rollout", default="uniform",
+                    help="uniform (default) or preferred: the POMCP cells' rollout policy "
+                         "(C++ --rolloutKnowledge 1 or 2)")
+    ap.add_argument("--cpp-only", action="store_true",
+                    help="run the C++ planner only (our side from a sweep)")
     ap.add_argument("--seed", type=int_arg("seed", 0), default=0, help="our seed (the C++ uses 0)")
     ap.add_argument("--cpp-core", type=int_arg("cpp-core", 0), default=0)
     ap.add_argument("--our-core", type=int_arg("our-core", 0), default=0)
@@ -133,7 +142,7 @@ def main(argv=None):
     args = parse_args(argv)
     try:
         source = pc.validate_source(args.source_dir)
-        cells = pc.parse_cells(args.cells, args.sims, args.setting)
+        cells = pc.parse_cells(args.cells, args.sims, args.setting, args.rollout)
         if not _which("taskset"):
             raise pc.PeerError("taskset not found (util-linux): needed to pin each run to "
                                "one core")
@@ -161,25 +170,40 @@ def main(argv=None):
                 cpp_runs.append(pc.run_cpp(info["exe"], cell, args.episodes, wd, args.cpp_core))
             except pc.PeerError as e:
                 error(str(e))
+            if args.cpp_only:
+                print(f"  {cell.name} repeat {r + 1}/{args.repeats}: C++ "
+                      f"{cpp_runs[-1]['wall_seconds']:.2f} s", file=sys.stderr, flush=True)
+                continue
             our_runs.append(run_ours(cell, args, wd))
             print(f"  {cell.name} repeat {r + 1}/{args.repeats}: C++ "
                   f"{cpp_runs[-1]['wall_seconds']:.2f} s, ours {our_runs[-1]['wall_seconds']:.2f} s "
                   f"(+{our_runs[-1]['compile_seconds']:.1f} s compile)", file=sys.stderr, flush=True)
         cpp_wall = pc.summarise([c["wall_seconds"] for c in cpp_runs])
+        c0 = cpp_runs[0]
+        cpp_row = {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
+                   **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
+                                         "undiscounted_return_mean", "undiscounted_return_se",
+                                         "terminated", "episode_returns",
+                                         "episode_undiscounted_returns")},
+                   **{k: c0[k] for k in ("tree_steps", "rollout_steps", "searches") if k in c0},
+                   "rolloutKnowledge": cell.knowledge[0], "fTable": cell.knowledge[1],
+                   "command": c0["command"]}
+        if args.cpp_only:
+            results.append({"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
+                            "planner": cell.planner, "rollout": cell.rollout,
+                            "sims": cell.sims, "episodes": args.episodes,
+                            "cpp_wall_seconds": cpp_wall, "cpp": cpp_row})
+            continue
         our_wall = pc.summarise([o["wall_seconds"] for o in our_runs])
-        c0, o0 = cpp_runs[0], our_runs[0]
+        o0 = our_runs[0]
         results.append({
             "cell": cell.name, "domain": cell.domain, "setting": cell.setting,
-            "planner": cell.planner, "sims": cell.sims, "episodes": args.episodes,
+            "planner": cell.planner, "rollout": cell.rollout,
+            "sims": cell.sims, "episodes": args.episodes,
             "cpp_wall_seconds": cpp_wall, "our_wall_seconds": our_wall,
             "our_compile_seconds": [o["compile_seconds"] for o in our_runs],
             "ratio_ours_over_cpp": our_wall / cpp_wall,
-            "cpp": {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
-                    **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
-                                          "undiscounted_return_mean", "undiscounted_return_se",
-                                          "terminated", "episode_returns",
-                                          "episode_undiscounted_returns")},
-                    "command": c0["command"]},
+            "cpp": cpp_row,
             "ours": {"wall_seconds": [o["wall_seconds"] for o in our_runs],
                      **{k: o0.get(k) for k in ("discounted_return_mean", "discounted_return_se",
                                                "undiscounted_return_mean",
@@ -191,27 +215,36 @@ def main(argv=None):
         })
 
     shutil.rmtree(work_root, ignore_errors=True)
-    head = (f"{'cell':34s} {'C++ s':>8s} {'ours s':>8s} {'compile s':>9s} {'ours/C++':>8s}  "
-            f"{'C++ return':>17s}  {'our return':>17s}")
-    print(f"\n{args.episodes} episodes, fastest of {args.repeats} alternating runs; "
-          f"C++ on core {args.cpp_core}, ours on core {args.our_core} (one JAX CPU device)")
-    print(head, "-" * len(head), sep="\n")
-    for r in results:
-        c, o = r["cpp"], r["ours"]
-        print(f"{r['cell']:34s} {r['cpp_wall_seconds']:8.2f} {r['our_wall_seconds']:8.2f} "
-              f"{max(r['our_compile_seconds']):9.1f} {r['ratio_ours_over_cpp']:8.2f}  "
-              f"{fmt_ret(c['discounted_return_mean'], c['discounted_return_se'])}  "
-              f"{fmt_ret(o['discounted_return_mean'], o['discounted_return_se'])}")
-    print("(returns: discounted, mean +- SE over episodes; compile s: the largest of the "
-          "repeats, excluded from ours s)")
+    if args.cpp_only:
+        print(f"\n{args.episodes} episodes, fastest of {args.repeats} runs; C++ on core "
+              f"{args.cpp_core}")
+        for r in results:
+            c = r["cpp"]
+            print(f"{r['cell']:40s} {r['cpp_wall_seconds']:9.2f} s  "
+                  f"{fmt_ret(c['discounted_return_mean'], c['discounted_return_se'])}")
+    else:
+        head = (f"{'cell':34s} {'C++ s':>8s} {'ours s':>8s} {'compile s':>9s} {'ours/C++':>8s}  "
+                f"{'C++ return':>17s}  {'our return':>17s}")
+        print(f"\n{args.episodes} episodes, fastest of {args.repeats} alternating runs; "
+              f"C++ on core {args.cpp_core}, ours on core {args.our_core} (one JAX CPU device)")
+        print(head, "-" * len(head), sep="\n")
+        for r in [r for r in results if "ours" in r]:
+            c, o = r["cpp"], r["ours"]
+            print(f"{r['cell']:34s} {r['cpp_wall_seconds']:8.2f} {r['our_wall_seconds']:8.2f} "
+                  f"{max(r['our_compile_seconds']):9.1f} {r['ratio_ours_over_cpp']:8.2f}  "
+                  f"{fmt_ret(c['discounted_return_mean'], c['discounted_return_se'])}  "
+                  f"{fmt_ret(o['discounted_return_mean'], o['discounted_return_se'])}")
+        print("(returns: discounted, mean +- SE over episodes; compile s: the largest of the "
+              "repeats, excluded from ours s)")
 
     if args.json:
         doc = {
             "command": [sys.executable, *sys.argv] if argv is None else ["peer_cpp", *argv],
             "git_commit": _git("rev-parse", "HEAD"),
             "git_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
-            "jax_version": results[0]["jax_version"] if results else None,
-            "device": results[0]["device"] if results else None,
+            "jax_version": results[0].get("jax_version") if results else None,
+            "device": results[0].get("device") if results else None,
+            "cpp_only": args.cpp_only, "rollout": args.rollout,
             "host": {"cpu": _cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version()},
             "episodes": args.episodes, "repeats": args.repeats, "seed_ours": args.seed,
             "seed_cpp": 0, "cpp_core": args.cpp_core, "our_core": args.our_core,

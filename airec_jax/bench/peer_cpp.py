@@ -10,7 +10,9 @@ How the C++ planner is driven (facts read off its ``main.cpp`` / ``Parser.h`` /
 ``experiment.cpp``):
 
 * ``--problem incorap_mini`` is Maintenance, ``--problem assembly`` is Assembly (the
-  7-container layout, our ``--setting default``), ``--problem hotel`` is the insect hotel
+  7-container layout, our ``--setting default``), ``--problem rocksample --size 7
+  --number 8`` is RockSample(7,8) (our ``--setting 7x8``; ``11x11`` likewise; it reads no
+  input file), ``--problem hotel`` is the insect hotel
   (docs/hotel.md); ``--inputFile`` holds ``key value`` lines (Maintenance: ``expertise``;
   Assembly's expertise is unused; the hotel: the full problem file, the authors'
   ``hotel.prob`` for ``default`` and ``ECMR/insectHotel<i>.prob`` for ``p50`` .. ``p95``,
@@ -20,7 +22,13 @@ How the C++ planner is driven (facts read off its ``main.cpp`` / ``Parser.h`` /
   must be powers of two; transforms = sims / 16 (its ``TransformDoubles = -4``).
 * planner: ``--rolloutKnowledge 1 --fTable 0`` is POMCP, ``3 0`` is the PGS planner
   (shaping + PGS rollouts), ``3 1`` is RAGE (PGS + IRE), as in
-  docs/models.md#search-and-statistics.
+  docs/models.md#search-and-statistics. ``--rollout preferred`` (POMCP only) is
+  ``--rolloutKnowledge 2``: ``SelectRandom`` draws uniformly from the domain's
+  ``GeneratePreferred`` (RockSample: Silver and Veness's preferred actions,
+  docs/models.md#rocksample-preferred-actions; the other domains: their legal actions).
+  RAGE on RockSample (``3 1``) stops with a floating point exception in the first real
+  step: RockSample defines no F-table, and ``MCTS::beliefRevision`` then draws
+  ``Random(0)`` (``rand() % 0``) to switch a feature back on.
 * ``--runs`` episodes of at most ``--numSteps 100`` steps; ``--timeout`` seconds caps the
   whole run (we pass a large value so no episode is cut).
 * the seed is fixed: every problem constructor calls ``RandomSeed(0)``; one stream for all
@@ -78,14 +86,18 @@ CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1
 
 MAINTENANCE_EXPERTISE = {"low": 0.5, "medium": 0.75, "high": 0.9}
 PLANNER_KNOWLEDGE = {"pomcp": (1, 0), "pgs": (3, 0), "rage": (3, 1)}   # rolloutKnowledge, fTable
-DEFAULT_SIMS = {"maintenance": 1024, "assembly": 8192, "hotel": 1024}
+ROLLOUTS = ("uniform", "preferred")      # our --rollout; preferred = rolloutKnowledge 2
+PREFERRED_KNOWLEDGE = 2
+DEFAULT_SIMS = {"maintenance": 1024, "assembly": 8192, "hotel": 1024, "rocksample": 1024}
 # The hotel's problem files (docs/hotel.md#settings): hotel.prob, ECMR/insectHotel1..10.prob.
 HOTEL_ACCURACY = {"default": 0.95, **{f"p{round(100 * a)}": a for a in
                                       (0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95)}}
 HOTEL_TRANSITION_RATE = 0.1
-DEFAULT_SETTING = {"maintenance": "medium", "assembly": "default", "hotel": "default"}
+ROCKSAMPLE_SIZES = {"7x8": (7, 8), "11x11": (11, 11)}     # setting -> (--size, --number)
+DEFAULT_SETTING = {"maintenance": "medium", "assembly": "default", "hotel": "default",
+                   "rocksample": "7x8"}
 SETTINGS = {"maintenance": tuple(MAINTENANCE_EXPERTISE), "assembly": ("default",),
-            "hotel": tuple(HOTEL_ACCURACY)}
+            "hotel": tuple(HOTEL_ACCURACY), "rocksample": tuple(ROCKSAMPLE_SIZES)}
 DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
 
 
@@ -184,16 +196,30 @@ class Cell:
     planner: str
     sims: int
     setting: str
+    rollout: str = "uniform"
 
     @property
     def name(self) -> str:
-        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}"
+        # the sweep's cell names: a suffix only for the non-default rollout
+        suffix = "" if self.rollout == "uniform" else f"-{self.rollout}"
+        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}{suffix}"
+
+    @property
+    def knowledge(self) -> tuple:
+        """(--rolloutKnowledge, --fTable) of the C++ planner."""
+        rollout, ftable = PLANNER_KNOWLEDGE[self.planner]
+        return (PREFERRED_KNOWLEDGE if self.rollout == "preferred" else rollout), ftable
 
 
-def parse_cells(text: str, sims: int | None = None, setting: str | None = None) -> list[Cell]:
-    """``maintenance-pomcp,assembly-rage,hotel-pgs,...`` -> cells (default sims per
-    domain). ``setting`` is Maintenance's (low, medium, high; default medium) and the
-    hotel's (default, p50 .. p95; default default); Assembly has only ``default``."""
+def parse_cells(text: str, sims: int | None = None, setting: str | None = None,
+                rollout: str = "uniform") -> list[Cell]:
+    """``maintenance-pomcp,assembly-rage,hotel-pgs,rocksample-pomcp,...`` -> cells
+    (default sims per domain). ``setting`` is Maintenance's (low, medium, high; default
+    medium), the hotel's (default, p50 .. p95; default default) and RockSample's (7x8,
+    11x11; default 7x8); Assembly has only ``default``. ``rollout`` (uniform, preferred)
+    applies to the POMCP cells (PGS and RAGE roll out with PGS)."""
+    if rollout not in ROLLOUTS:
+        raise PeerError(f"--rollout must be one of {', '.join(ROLLOUTS)}; got {rollout!r}")
     cells = []
     for item in (t.strip() for t in text.split(",")):
         if not item:
@@ -209,7 +235,7 @@ def parse_cells(text: str, sims: int | None = None, setting: str | None = None) 
         if s not in SETTINGS[domain]:
             raise PeerError(f"--setting {s!r} is not a {domain} setting; allowed: "
                             f"{', '.join(SETTINGS[domain])}")
-        cells.append(Cell(domain, planner, n, s))
+        cells.append(Cell(domain, planner, n, s, rollout if planner == "pomcp" else "uniform"))
     if not cells:
         raise PeerError("--cells is empty")
     return cells
@@ -333,6 +359,8 @@ def problem_file(cell: Cell) -> tuple[str, str]:
                                 f"expertise {MAINTENANCE_EXPERTISE[cell.setting]}\n")
     if cell.domain == "hotel":
         return "hotel", hotel_problem_text(cell.setting)
+    if cell.domain == "rocksample":     # read off the command line (--size, --number)
+        return "rocksample", "problem rocksample\n"
     return "assembly", "problem assembly\n"
 
 
@@ -351,8 +379,12 @@ def hotel_problem_text(setting: str) -> str:
 def cpp_args(cell: Cell, episodes: int, input_file: str, output_file: str) -> list[str]:
     problem, _ = problem_file(cell)
     doubles = check_sims(cell.sims)
-    rollout, ftable = PLANNER_KNOWLEDGE[cell.planner]
-    return ["--problem", problem, "--inputFile", input_file,
+    rollout, ftable = cell.knowledge
+    size = []
+    if cell.domain == "rocksample":
+        n, k = ROCKSAMPLE_SIZES[cell.setting]
+        size = ["--size", str(n), "--number", str(k)]
+    return ["--problem", problem, *size, "--inputFile", input_file,
             "--minDoubles", str(doubles), "--maxDoubles", str(doubles),
             "--numSteps", "100", "--runs", str(episodes),
             "--rolloutKnowledge", str(rollout), "--fTable", str(ftable),
@@ -437,6 +469,8 @@ def ours_command(cell: Cell, episodes: int, seed: int, json_path: str, core: int
            "--episodes", str(episodes), "--seed", str(seed), "--json", json_path]
     if cell.domain == "hotel":
         cmd += ["--transition-rate", str(HOTEL_TRANSITION_RATE)]
+    if cell.rollout != "uniform":
+        cmd += ["--rollout", cell.rollout]
     return ["taskset", "-c", str(core), *cmd] if core is not None else cmd
 
 

@@ -10,7 +10,7 @@ is extended by playing episodes have..want-1 only and merging (:func:`merge_part
 per-episode arrays concatenated, every statistic recomputed from them, so the merged cell
 equals a fresh one; wall and compile seconds are summed and each part is listed in
 ``parts``). Every finished cell is one JSON file, ``OUT/cells/<domain>-<setting>-<planner>-
-<sims>.json`` (:func:`cell_path`, :func:`read_cell_file`, :func:`check_cell_file`), and
+<sims>.json`` (``-preferred`` appended for preferred-action rollouts) (:func:`cell_path`, :func:`read_cell_file`, :func:`check_cell_file`), and
 ``OUT/summary.csv`` is rebuilt from all of them (:func:`write_summary_csv`).
 """
 from __future__ import annotations
@@ -58,7 +58,11 @@ class Cell:
 
     @property
     def name(self) -> str:
-        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}"
+        """<domain>-<setting>-<planner>-<sims>, with ``-<rollout>`` after it for a
+        rollout policy other than the default uniform (``-preferred``)."""
+        rollout = dict(self.options).get("rollout", "uniform")
+        suffix = "" if rollout == "uniform" else f"-{rollout}"
+        return f"{self.domain}-{self.setting}-{self.planner}-{self.sims}{suffix}"
 
     def identity(self) -> dict:
         return {"domain": self.domain, "setting": self.setting, "planner": self.planner,

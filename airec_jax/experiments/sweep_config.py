@@ -13,12 +13,22 @@ import json
 import os
 from typing import Iterable, Optional
 
-from airec_jax.options import OPTION_NAMES, OPTIONS, PLANNERS, ConfigError, int_problem
+from airec_jax.options import (OPTION_NAMES, OPTIONS, PLANNERS, ROLLOUTS, ConfigError,
+                               int_problem)
 from airec_jax.experiments.sweep_cells import Cell, order_cells
 
 TOP_KEYS = ("out", "seed", "episodes", "chunk_episodes", "problem")
 MAX_CHUNK_EPISODES = 2 ** 31 - 1
-PROBLEM_KEYS = ("domain", "settings", "planners", "sims", "options", "particles")
+PROBLEM_KEYS = ("domain", "settings", "planners", "sims", "options", "particles", "rollout")
+
+
+def uses_rollout(planner: str, options: dict) -> bool:
+    """Whether a cell's planner rolls out with the ``rollout`` option's policy: pomcp,
+    or pgs / rage with ``pgs_rollout = false``; random has no rollouts, and pgs / rage
+    roll out with PGS."""
+    if planner == "pomcp":
+        return True
+    return planner in ("pgs", "rage") and options.get("pgs_rollout") is False
 
 
 def load_config(path: str) -> dict:
@@ -136,6 +146,13 @@ def parse_config(raw: dict, source: str = "config") -> dict:
         options = p.get("options", {})
         if not isinstance(options, dict):
             err(f"{where}.options must be a table, e.g. options = {{ alpha = 10.0 }}")
+        if "rollout" in options:
+            err(f"{where}.options: set the rollout policy with the problem's own key "
+                f"(rollout = [\"uniform\", \"preferred\"]), not in options")
+        rollouts = _list_of(p.get("rollout", ["uniform"]), f"{where}.rollout",
+                            f"rollout policies ({', '.join(ROLLOUTS)})",
+                            lambda v: check("rollout", v, f"{where}.rollout: every policy"),
+                            err)
         opts = {}
         for k, v in options.items():
             if k not in OPTION_NAMES:
@@ -147,6 +164,8 @@ def parse_config(raw: dict, source: str = "config") -> dict:
                  "sims": sorted(sims), "options": dict(sorted(opts.items()))}
         if particles is not None:
             entry["particles"] = particles
+        if rollouts != ["uniform"]:     # the default stays out: old configs hash the same
+            entry["rollout"] = rollouts
         norm.append(entry)
     cfg = {"seed": seed, "episodes": episodes, "problem": norm}
     if chunk is not None:
@@ -190,11 +209,13 @@ def config_cells(config: dict, source: str = "config") -> list:
     cells = {}
     for i, p in enumerate(config["problem"]):
         for setting in p["settings"]:
-            for planner in p["planners"]:
+            for planner, rollout in _planner_rollouts(p):
+                opts = dict(p.get("options", {}))
+                if rollout != "uniform":        # named in the cell: -<rollout> suffix
+                    opts["rollout"] = rollout
                 for sims in p["sims"]:
                     c = Cell(p["domain"], setting, planner, sims, config["episodes"],
-                             config["seed"], p.get("particles"),
-                             tuple(sorted(p.get("options", {}).items())))
+                             config["seed"], p.get("particles"), tuple(sorted(opts.items())))
                     old = cells.get(c.name)
                     if old is not None and old != c:
                         raise ConfigError(
@@ -205,6 +226,18 @@ def config_cells(config: dict, source: str = "config") -> list:
     if not cells:
         raise ConfigError(f"{source}: empty grid")
     return order_cells(cells.values())
+
+
+def _planner_rollouts(p: dict) -> list:
+    """(planner, rollout) pairs of a normalised problem: each planner with every listed
+    rollout policy where it uses one (:func:`uses_rollout`), else once, uniform."""
+    pairs = []
+    for planner in p["planners"]:
+        for rollout in (p.get("rollout", ["uniform"])
+                        if uses_rollout(planner, p.get("options", {})) else ["uniform"]):
+            if (planner, rollout) not in pairs:
+                pairs.append((planner, rollout))
+    return pairs
 
 
 def validate_cells(cells: Iterable[Cell], source: str = "config") -> None:

@@ -26,6 +26,9 @@ Optional, with the default the base class supplies:
                                    not a model choice; worth > 1 where rollouts are long)
   default_params() -> dict         the parameters and their default values ({})
   legal_actions(state, params) -> bool[A]   (all legal)
+  preferred_actions(state, params) -> bool[A]   the preferred-action rollout policy's
+                                   set (``--rollout preferred``; legal_actions): a
+                                   non-empty subset of the legal actions
   worker_activity(state) -> int32  the true worker activity for traces (-1: none)
 
 Optional (PGS / RAGE; ``supports_relevance = True``, default False):
@@ -115,6 +118,12 @@ class Domain:
 
     def legal_actions(self, state, params):
         return jnp.ones((self.num_actions,), bool)
+
+    def preferred_actions(self, state, params):
+        """bool[A]: the actions the preferred-action rollout policy (``--rollout
+        preferred``) draws from, uniformly; never empty, inside ``legal_actions``.
+        Default: the legal actions (so ``preferred`` plays exactly as ``uniform``)."""
+        return self.legal_actions(state, params)
 
     def local_move(self, key, prev_state, action, obs, params):
         raise NotImplementedError
@@ -215,7 +224,8 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
 
     Checks: hashability (a frozen dataclass), static sizes and the optional attributes
     (action_names, rollout_burst, default_params), shapes and dtypes of every function,
-    jit-ability, observation range, non-empty legal mask, determinism under a fixed key,
+    jit-ability, observation range, non-empty legal mask, non-empty preferred mask inside
+    the legal one, determinism under a fixed key,
     and (when ``supports_relevance``) the relevance functions and tables, pgs_lookahead
     included. Raises DomainCheckError naming the first problem found.
     """
@@ -289,6 +299,10 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
                 states, params)
     expect("legal_actions(...)", legal[0], (A,), "bool")
 
+    pref = run("preferred_actions", jax.vmap(domain.preferred_actions, in_axes=(0, None)),
+               states, params)
+    expect("preferred_actions(...)", pref[0], (A,), "bool")
+
     def roll(key, state):
         # Walk a few random legal steps to visit non-initial states too.
         def body(carry, k):
@@ -311,6 +325,15 @@ def check_domain(domain: Domain, params: Params | None = None, num_samples: int 
     expect("step(...) done", d[0, 0], (), "bool")
     if not np.all(any_legal):
         _reject(domain, "legal_actions returned an all-False mask for a reachable state")
+    flat = s.reshape(-1, S)
+    pref, legal_at = run("preferred_actions", lambda x, p: (
+        jax.vmap(domain.preferred_actions, in_axes=(0, None))(x, p),
+        jax.vmap(domain.legal_actions, in_axes=(0, None))(x, p)), flat, params)
+    if not np.all(np.any(pref, axis=-1)):
+        _reject(domain, "preferred_actions returned an all-False mask for a reachable state")
+    if np.any(pref & ~legal_at):
+        _reject(domain, "preferred_actions must be a subset of legal_actions; it marks an "
+                        "illegal action for a reachable state")
     if not np.all((z >= 0) & (z < O)):
         bad = int(z[(z < 0) | (z >= O)][0])
         _reject(domain, f"step returned observation {bad}, outside [0, num_obs={O})")

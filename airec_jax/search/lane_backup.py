@@ -70,7 +70,7 @@ def _add_paths(eng, arrays, lanes, pend: Pending, drop):
         nv = nv.at[b, row].add(1, mode="drop")
         cv = cv.at[b, row, act].add(1, mode="drop")
         val = val.at[b, row, act].add(g, mode="drop")
-        if tn is not None:
+        if tn is not None and E > 0:      # a domain without IRE entries: no table
             e = eng.entry_of[act]
             ok = (e >= 0) & ((d < pend.length[lane] - 1) | pend.last_ok[lane]) & ~drop
             e = jnp.where(ok, e, E)

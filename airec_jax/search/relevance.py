@@ -35,6 +35,14 @@ def uniform_rollout_action(domain, key, state, params):
     return jnp.argmax(jnp.where(legal, u, -1.0)).astype(jnp.int32)
 
 
+def preferred_rollout_action(domain, key, state, params):
+    """Uniformly random preferred action (the domain's ``preferred_actions``; by default
+    its legal actions, drawn exactly as :func:`uniform_rollout_action` draws them)."""
+    preferred = domain.preferred_actions(state, params)
+    u = jax.random.uniform(key, (domain.num_actions,))
+    return jnp.argmax(jnp.where(preferred, u, -1.0)).astype(jnp.int32)
+
+
 def pgs_scores(domain, key, state, params):
     """Score every action by one unshaped look-ahead step on a copy: v_a = p(s) + delta,
     float32[A]: the domain's ``pgs_lookahead`` hook (:class:`airec_jax.model.domain.Domain`
@@ -50,8 +58,12 @@ def pgs_rollout_action(domain, key, state, params):
 
 
 def rollout_action(domain, cfg, key, state, params):
+    """The rollout policy: PGS where it is on (pgs, rage), else ``cfg.rollout``: uniform
+    over the legal actions or over the domain's preferred actions."""
     if cfg.use_pgs_rollout:
         return pgs_rollout_action(domain, key, state, params)
+    if cfg.rollout == "preferred":
+        return preferred_rollout_action(domain, key, state, params)
     return uniform_rollout_action(domain, key, state, params)
 
 
@@ -82,7 +94,11 @@ def revise_features(domain, knobs, key, table):
     """After a real step: feature on/off from the table, then the table reset
     (docs/models.md#ire).
 
-    Returns (feature_on bool[F], table')."""
+    Returns (feature_on bool[F], table'). A domain without features (RockSample) has
+    nothing to revise: (bool[1], the carry's placeholder (``init_carry`` keeps at least
+    one flag), all on; the table unchanged)."""
+    if domain.num_features == 0:
+        return jnp.ones((1,), bool), table
     n, s = table
     mean = s / jnp.maximum(n, 1.0)
     v = jnp.where(n > 0, jnp.where(mean > 0, mean ** knobs["n_power"], mean), knobs["kappa"])

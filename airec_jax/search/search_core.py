@@ -200,7 +200,7 @@ def add_backup(tree, table, b: Backup, at=()):
         node_visits=tree.node_visits.at[rows].add(1, mode="drop"),
         child_visits=tree.child_visits.at[acts].add(1, mode="drop"),
         child_value=tree.child_value.at[acts].add(b.returns, mode="drop"))
-    if b.entries is not None:
+    if b.entries is not None and table[0].shape[-1] > 0:   # no IRE entries: no table
         e = at + (b.entries,)
         table = (table[0].at[e].add(1.0, mode="drop"),
                  table[1].at[e].add(b.ire_returns, mode="drop"))
