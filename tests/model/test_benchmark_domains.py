@@ -18,7 +18,17 @@ def keys(n, seed=0):
 
 
 def st(*v):
-    return jnp.asarray(v, jnp.int32)
+    """A Tiger state [tiger], or a RockSample state [x, y, qualities...] with no evidence
+    (all zero) after them."""
+    if len(v) < 3:
+        return jnp.asarray(v, jnp.int32)
+    k = len(v) - 2
+    return jnp.concatenate([jnp.asarray(v, jnp.int32), jnp.zeros((4 * k,), jnp.int32)])
+
+
+def q_of(s, k=8):
+    """The qualities of RockSample states (the slots after x, y)."""
+    return s[..., 2:2 + k]
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +47,7 @@ def test_rocksample_hash_distinguishes_layouts():
     assert RockSample(7, 8) == RockSample(7, 8)
     assert RockSample(7, 8) != RockSample(11, 11)
     assert hash(RockSample(7, 8)) != hash(RockSample(11, 11))
-    assert RockSample(11, 11).num_actions == 16 and RockSample(11, 11).state_size == 13
+    assert RockSample(11, 11).num_actions == 16 and RockSample(11, 11).state_size == 2 + 5 * 11
 
 
 # ---- Tiger -----------------------------------------------------------------------------
@@ -94,9 +104,10 @@ def test_rocksample_initial_position_and_qualities():
     for (n, k), (start, _) in LAYOUTS.items():
         d = RockSample(n, k)
         s = jax.vmap(d.init_state, in_axes=(0, None))(keys(4000, 5), d.make_params())
-        assert s.shape == (4000, 2 + k) and s.dtype == jnp.int32
+        assert s.shape == (4000, 2 + 5 * k) and s.dtype == jnp.int32
         assert bool(jnp.all(s[:, :2] == jnp.asarray(start)))
-        frac = np.asarray(jnp.mean(s[:, 2:], axis=0))
+        assert bool(jnp.all(s[:, 2 + k:] == 0))          # no evidence yet
+        frac = np.asarray(jnp.mean(q_of(s, k), axis=0))
         assert np.all(np.abs(frac - 0.5) < 0.04)
     assert tuple(RockSample(7, 8).start) == (0, 3)
     assert tuple(RockSample(11, 11).start) == (0, 5)
@@ -124,7 +135,7 @@ def test_rocksample_moves(rs78):
     for a, xy in ((NORTH, [3, 4]), (SOUTH, [3, 2]), (EAST, [4, 3]), (WEST, [2, 3])):
         s2, z, r, done = rs78.step(k, s, jnp.int32(a), p)
         assert s2[:2].tolist() == xy and float(r) == 0.0 and not bool(done)
-        assert int(z) == OBS_NONE and bool(jnp.all(s2[2:] == s[2:]))
+        assert int(z) == OBS_NONE and bool(jnp.all(s2[2:] == s[2:]))   # evidence too
 
 
 def test_rocksample_sample(rs78):
@@ -136,16 +147,16 @@ def test_rocksample_sample(rs78):
     assert float(r) == 10.0 and not bool(done) and int(z) == OBS_NONE
     expected = list(q)
     expected[3] = 0
-    assert s2[2:].tolist() == expected and s2[:2].tolist() == [6, 3]
+    assert q_of(s2).tolist() == expected and s2[:2].tolist() == [6, 3]
     # Sampling it again: now bad.
     _, _, r, _ = rs78.step(k, s2, jnp.int32(SAMPLE), p)
     assert float(r) == -10.0
     # A bad rock (rock 0 at (2, 0)): -10, nothing changes.
     s2, _, r, _ = rs78.step(k, st(2, 0, *q), jnp.int32(SAMPLE), p)
-    assert float(r) == -10.0 and s2[2:].tolist() == q
+    assert float(r) == -10.0 and q_of(s2).tolist() == q
     # No rock at (1, 1): -10, and Sample is masked illegal there.
     s2, _, r, _ = rs78.step(k, st(1, 1, *q), jnp.int32(SAMPLE), p)
-    assert float(r) == -10.0 and s2[2:].tolist() == q
+    assert float(r) == -10.0 and s2.tolist() == st(1, 1, *q).tolist()
     assert not bool(rs78.legal_actions(st(1, 1, *q), p)[SAMPLE])
     assert bool(rs78.legal_actions(st(6, 3, *q), p)[SAMPLE])
 
@@ -155,7 +166,7 @@ def _check_accuracy(d, state, rock, n=N_SAMPLES, seed=7):
     step = jax.jit(jax.vmap(d.step, in_axes=(0, None, None, None)))
     s2, z, r, done = step(keys(n, seed), state, jnp.int32(CHECK0 + rock), p)
     assert bool(jnp.all(r == 0.0)) and not bool(jnp.any(done))
-    assert bool(jnp.all(s2 == state))
+    assert bool(jnp.all(s2[:, :2 + d.k] == state[:2 + d.k]))   # the evidence moves
     truth = OBS_GOOD if int(state[2 + rock]) == 1 else OBS_BAD
     return float(jnp.mean(z == truth))
 
@@ -206,8 +217,8 @@ def test_rocksample_local_move(rs78):
     # A move: always accepted, exactly one rock flipped, position advanced.
     s, acc = lm(keys(n, 8), prev, jnp.int32(NORTH), jnp.int32(OBS_NONE), p)
     assert bool(jnp.all(acc)) and bool(jnp.all(s[:, :2] == jnp.asarray([0, 4])))
-    assert bool(jnp.all(jnp.sum(s[:, 2:] == 0, axis=1) == 1))
-    flipped = np.bincount(np.asarray(jnp.argmin(s[:, 2:], axis=1)), minlength=8) / n
+    assert bool(jnp.all(jnp.sum(q_of(s) == 0, axis=1) == 1))
+    flipped = np.bincount(np.asarray(jnp.argmin(q_of(s), axis=1)), minlength=8) / n
     assert np.all(np.abs(flipped - 1 / 8) < 0.03)
     # A check of rock 0 saying "good" from (0, 3): every accepted particle is validated.
     s, acc = lm(keys(n, 9), prev, jnp.int32(CHECK0 + 0), jnp.int32(OBS_GOOD), p)
