@@ -28,7 +28,9 @@ Optional, with the default the base class supplies:
   legal_actions(state, params) -> bool[A]   (all legal)
   preferred_actions(state, params) -> bool[A]   the preferred-action rollout policy's
                                    set (``--rollout preferred``; legal_actions): a
-                                   non-empty subset of the legal actions
+                                   non-empty subset of the legal actions; whatever
+                                   history it needs must be evidence kept in the state
+                                   (docs/domains.md, RockSample's readings)
   worker_activity(state) -> int32  the true worker activity for traces (-1: none)
 
 Optional (PGS / RAGE; ``supports_relevance = True``, default False):
