@@ -34,15 +34,16 @@ def _act(domain, cfg, knobs, params, lane: Lane, n, value, nv, vn, vnv):
                             k_a, s, params)
         a = jnp.where(lane.in_tree, a_tree, a_roll)
     else:
-        # UCB's tie-break and the uniform rollout draw the same uniforms from the same
-        # key (tree.argmax_random_ties, relevance.uniform_rollout_action): draw them once
-        # and take one argmax over the lane's candidates, the maximal UCB scores in the
-        # tree, the legal actions outside. The same action either way, bit for bit.
+        # UCB's tie-break and the uniform (or preferred) rollout draw the same uniforms
+        # from the same key (tree.random_choice): draw them once and take one argmax
+        # over the lane's candidates, the maximal UCB scores in the tree, the rollout
+        # policy's candidates outside. The same action either way, bit for bit.
         best = phases.run(
             "ucb", lambda *x: tree_lib.ucb_ties(*x[:4], knobs["exploration"], *x[4:]),
             n, value, nv, legal, vn, vnv)
+        outside = relevance.rollout_candidates(domain, cfg, s, params, legal)
         a = phases.run("rollout_policy", tree_lib.random_choice, k_a,
-                       jnp.where(lane.in_tree, best, legal))
+                       jnp.where(lane.in_tree, best, outside))
     s2, z, r, term = simulate_step(domain, cfg, knobs, params, k_env, s, a)
     return a, s2, z, r, term
 

@@ -217,6 +217,21 @@ def test_rollout_burst_equals_reference_on_long_rollouts():
                                           err_msg=f"burst={burst}")
 
 
+@_slow
+def test_preferred_rollouts_equal_reference():
+    # The POMCP lane step draws UCB's tie-break and the preferred rollout action from one
+    # set of uniforms (lane_step._act); the reference draws them apart. RockSample's
+    # preferred set differs from its legal one, so this checks the shared draw there.
+    cfg = PlannerConfig(num_simulations=12, max_depth=30, rollout="preferred")
+    p = batched_params(ROCK, {}, 3)
+    keys, knobs = batch_keys(5, np.arange(3)), make_knobs(ROCK)
+    ref = run_batch_reference(ROCK, cfg, keys, p, knobs)
+    fast = run_batch(ROCK, cfg, keys, p, knobs, 2, 1)
+    for field in _EQ_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(fast, field)),
+                                      np.asarray(getattr(ref, field)), err_msg=field)
+
+
 @_maint16
 def test_trace_is_consistent_with_returns():
     cfg = PlannerConfig(num_simulations=16)
