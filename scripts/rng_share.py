@@ -70,7 +70,10 @@ def main():
     ap.add_argument("--child-rounds", type=int, default=None, help=argparse.SUPPRESS)
     args, rest = ap.parse_known_args()
     if args.child_rounds is not None:
-        return child(args.child_rounds, rest)
+        # The options this parser took are step_cost's too: hand them on.
+        return child(args.child_rounds, ["--cells", args.cells, "--episodes",
+                                         str(args.episodes), "--clock", args.clock,
+                                         "--repeats", str(args.repeats), *rest])
     if not 1 <= args.rounds <= 19:
         ap.error(f"--rounds must be in 1..19, got {args.rounds}")
     if args.episodes < 1 or args.repeats < 1:
@@ -81,6 +84,7 @@ def main():
             cmd = [sys.executable, os.path.abspath(__file__), "--child-rounds", str(rounds),
                    "--cells", args.cells, "--episodes", str(args.episodes), "--clock",
                    args.clock, "--repeats", "2", "--phases", "", "--no-plan-latency"]
+            # (--repeats 2 here: step_cost's own fastest of two, inside each child)
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 sys.exit(f"rng_share: step_cost failed ({rounds} rounds): "
