@@ -29,3 +29,15 @@ def test_the_cut_lowering_changes_the_stream_and_only_that():
                          timeout=300, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["True", "True"]
+
+
+def test_rng_microbench_runs_and_checks_its_input():
+    script = os.path.join(ROOT, "scripts", "rng_microbench.py")
+    bad = subprocess.run([sys.executable, script, "--lanes", "0"], capture_output=True,
+                         text=True, timeout=300)
+    assert bad.returncode == 2 and "must be positive integers" in bad.stderr, bad.stderr
+    ok = subprocess.run([sys.executable, script, "--lanes", "2", "--iterations", "50"],
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    rows = [line.split() for line in ok.stdout.splitlines()[1:]]
+    assert len(rows) == 4 and all(float(r[-1]) >= 0 for r in rows), ok.stdout
