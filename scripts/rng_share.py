@@ -98,7 +98,8 @@ def main():
           f"threefry at 20 rounds and cut to {args.rounds}")
     for cell in dict.fromkeys(c for c, _ in best):
         full, cut = best[(cell, 20)], best[(cell, args.rounds)]
-        print(f"  {cell:34s} {full:8.1f} {cut:8.1f}   the cut saves {100 * (1 - cut / full):4.1f} %")
+        print(f"  {cell:34s} {full:8.1f} {cut:8.1f}   "
+              f"the cut saves {100 * (1 - cut / full):4.1f} %")
 
 
 if __name__ == "__main__":

@@ -8,10 +8,11 @@ it: a file whose identity differs from the request is never overwritten silently
 ``differs`` with the differing fields). Episode i depends only on (seed, i), so a cell
 is extended by playing episodes have..want-1 only and merging (:func:`merge_parts`: the
 per-episode arrays concatenated, every statistic recomputed from them, so the merged cell
-equals a fresh one; wall and compile seconds are summed and each part is listed in
+equals a fresh one; wall, CPU and compile seconds are summed and each part is listed in
 ``parts``). Every finished cell is one JSON file, ``OUT/cells/<domain>-<setting>-<planner>-
-<sims>.json`` (``-preferred`` appended for preferred-action rollouts) (:func:`cell_path`, :func:`read_cell_file`, :func:`check_cell_file`), and
-``OUT/summary.csv`` is rebuilt from all of them (:func:`write_summary_csv`).
+<sims>.json`` (``-preferred`` appended for preferred-action rollouts; :func:`cell_path`,
+:func:`read_cell_file`, :func:`check_cell_file`), and ``OUT/summary.csv`` is rebuilt from
+all of them (:func:`write_summary_csv`).
 """
 from __future__ import annotations
 

@@ -13,7 +13,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from airec_jax.search import tree as tree_lib
-from airec_jax.search.tree import argmax_random_ties
 
 
 # ---- shaping ---------------------------------------------------------------------------
@@ -32,12 +31,6 @@ def shaping_bonus(domain, cfg, knobs, params, state, action, next_state):
 def uniform_rollout_action(domain, key, state, params):
     """Uniformly random legal action."""
     return tree_lib.random_choice(key, domain.legal_actions(state, params))
-
-
-def preferred_rollout_action(domain, key, state, params):
-    """Uniformly random preferred action (the domain's ``preferred_actions``; by default
-    its legal actions, drawn exactly as :func:`uniform_rollout_action` draws them)."""
-    return tree_lib.random_choice(key, domain.preferred_actions(state, params))
 
 
 def rollout_candidates(domain, cfg, state, params, legal):
@@ -59,7 +52,7 @@ def pgs_rollout_action(domain, key, state, params):
     """PGS rollout policy: uniform among the PGS candidates with maximal look-ahead score."""
     k_look, k_tie = jax.random.split(key)
     cand = domain.pgs_candidates(state, params) & domain.legal_actions(state, params)
-    return argmax_random_ties(k_tie, pgs_scores(domain, k_look, state, params), cand)
+    return tree_lib.argmax_random_ties(k_tie, pgs_scores(domain, k_look, state, params), cand)
 
 
 def rollout_action(domain, cfg, key, state, params):
@@ -67,9 +60,8 @@ def rollout_action(domain, cfg, key, state, params):
     over the legal actions or over the domain's preferred actions."""
     if cfg.use_pgs_rollout:
         return pgs_rollout_action(domain, key, state, params)
-    if cfg.rollout == "preferred":
-        return preferred_rollout_action(domain, key, state, params)
-    return uniform_rollout_action(domain, key, state, params)
+    legal = domain.legal_actions(state, params)
+    return tree_lib.random_choice(key, rollout_candidates(domain, cfg, state, params, legal))
 
 
 # ---- IRE -------------------------------------------------------------------------------
