@@ -28,6 +28,7 @@ them as where a cut would pay.
 
   python3 scripts/step_cost.py --cpp /path/to/rageplan --json results/bench/step_cost.json
   python3 scripts/step_cost.py --cells maintenance-pomcp --phases ucb,domain_step --episodes 10
+  python3 scripts/step_cost.py --cells maintenance-pomcp --phases "" --latency-parallel 1,8
 
 Run it on an idle core (taskset -c N): it takes minutes per cell (one compilation per
 phase).
@@ -178,12 +179,14 @@ def measure_cell(name, args, cpp_exe):
     return row
 
 
-def plan_latency(calls=50):
+def plan_latency(calls=50, parallel_sims=1):
     """Milliseconds per warm ``airec_jax.Planner.plan`` call at 1024 sims on Maintenance
     medium (POMCP) from the initial belief: the median and the fastest of ``calls``,
-    each with its own seed."""
+    each with its own seed. ``parallel_sims`` W > 1: W simulations of the one tree at
+    once (virtual visits: another search, not the sequential one)."""
     import airec_jax
-    planner = airec_jax.Planner("maintenance", setting="medium", sims=1024)
+    planner = airec_jax.Planner("maintenance", setting="medium", sims=1024,
+                                parallel_sims=parallel_sims)
     belief = planner.initial_belief(seed=0)
     planner.plan(belief, seed=0)                 # compile
     times = []
@@ -191,7 +194,20 @@ def plan_latency(calls=50):
         t0 = time.perf_counter()
         planner.plan(belief, seed=i)
         times.append(1e3 * (time.perf_counter() - t0))
-    return {"calls": calls, "median_ms": float(np.median(times)), "fastest_ms": min(times)}
+    return {"calls": calls, "parallel_sims": parallel_sims,
+            "median_ms": float(np.median(times)), "fastest_ms": min(times)}
+
+
+def parallel_list(text):
+    """--latency-parallel: a comma list of W in 1..32 (simulations per tree at once)."""
+    try:
+        ws = [int(w) for w in text.split(",") if w.strip()]
+    except ValueError:
+        ws = []
+    if not ws or any(not 1 <= w <= 32 for w in ws):
+        raise argparse.ArgumentTypeError(
+            f"a comma list of integers in 1..32 (simulations per tree at once), got {text!r}")
+    return ws
 
 
 def print_table(rows, phase_names):
@@ -239,6 +255,9 @@ def main():
     ap.add_argument("--workdir", default=None, help="C++ run folders (default: a temp dir)")
     ap.add_argument("--no-plan-latency", dest="plan_latency", action="store_false",
                     help="skip the Planner.plan latency (median of 50 warm calls)")
+    ap.add_argument("--latency-parallel", type=parallel_list, default=[1], metavar="W,...",
+                    help="the latency also with W simulations of the tree at once "
+                    "(--parallel-sims; W > 1 is another search); default 1")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     names = [c for c in args.cells.split(",") if c]
@@ -265,15 +284,22 @@ def main():
     print_table(rows, args.phases)
     latency = None
     if args.plan_latency:
-        latency = plan_latency()
         cpp_row = next((r for r in rows if r["cell"] == "maintenance-medium-pomcp-1024"
                         and "cpp_ms_per_real_step" in r), None)
         cpp_ms = cpp_row["cpp_ms_per_real_step"] if cpp_row else None
-        latency["cpp_ms_per_real_step"] = cpp_ms
-        print(f"\nPlanner.plan, Maintenance medium POMCP 1024 sims, initial belief, warm: "
-              f"median {latency['median_ms']:.2f} ms, fastest {latency['fastest_ms']:.2f} ms "
-              f"of {latency['calls']} calls; C++ per real step of the same cell: "
-              + (f"{cpp_ms:.2f} ms" if cpp_ms else "not run (--cpp, maintenance-pomcp)"))
+        print()
+        runs = []
+        for w in args.latency_parallel:
+            lat = plan_latency(parallel_sims=w)
+            lat["cpp_ms_per_real_step"] = cpp_ms
+            runs.append(lat)
+            what = "" if w == 1 else f", {w} simulations at once (another search)"
+            print(f"Planner.plan, Maintenance medium POMCP 1024 sims{what}, initial belief, "
+                  f"warm: median {lat['median_ms']:.2f} ms, fastest {lat['fastest_ms']:.2f} ms "
+                  f"of {lat['calls']} calls; C++ per real step of the same cell: "
+                  + (f"{cpp_ms:.2f} ms" if cpp_ms else "not run (--cpp, maintenance-pomcp)"))
+        # The first run's figures at the top level, as before; every run under "runs".
+        latency = dict(runs[0], runs=runs)
     if args.json:
         from airec_jax.play.runner import environment
         write_json_atomic(args.json, {

@@ -67,3 +67,11 @@ def test_step_cost_bad_input_is_one_line():
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "--cells" in lines[0] and "maintenance, assembly" in lines[0]
+
+
+def test_step_cost_bad_latency_parallel_is_one_line():
+    res = subprocess.run([sys.executable, "scripts/step_cost.py", "--latency-parallel", "0,8"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--latency-parallel" in lines[0] and "1..32" in lines[0]
