@@ -5,7 +5,7 @@
         assembly-pomcp,assembly-rage] [--sims N] [--episodes 100] [--repeats 2]
         [--setting medium] [--rollout uniform|preferred] [--rng threefry|threefry13] [--cpp-only]
         [--cpp-core 0]
-        [--our-core 0] [--json PATH]
+        [--our-core 0] [--without-patch q27|hotel_reset] [--json PATH]
 
 SOURCE_DIR is a local copy of the folder src/rageplan of DFKI-NI/intention_recognition_ros
 (nothing of it enters this repository). It is copied to ~/.cache/airec_jax/peer_cpp/<hash>
@@ -24,7 +24,10 @@ preferred-action rollouts (the C++'s --rolloutKnowledge 2, ours --rollout prefer
 cell names get a `-preferred` suffix). `--cpp-only` runs the C++ alone (ours comes from a
 sweep, e.g. configs/rocksample_rollouts.toml): no timing ratio, no our-side columns. Hotel cells write the authors' problem file of --setting (hotel.prob
 or ECMR/insectHotel<i>.prob, docs/hotel.md#settings) for the C++ and run ours on the same
-setting. Bad input, a failed build or a failed run: one line, exit 2.
+setting. `--without-patch q27` (or `hotel_reset`) builds the C++ without that model
+fix, in its own cache folder: the published start-state leak, to see what it does to a
+number (the crash fixes and the step counters always stay in). Bad input, a failed build
+or a failed run: one line, exit 2.
 """
 import argparse
 import json
@@ -94,6 +97,10 @@ def parse_args(argv=None):
     ap.add_argument("--build-only", action="store_true", help="build, print the path, stop")
     ap.add_argument("--peer-commit", default=None,
                     help="commit of SOURCE_DIR to record (default: git rev-parse there)")
+    ap.add_argument("--without-patch", action="append", default=[], metavar="NAME",
+                    help="build the C++ without this model patch (repeatable; "
+                         f"{', '.join(pc.OPTIONAL_PATCHES)}): the published code's behaviour "
+                         "there; its own cached build")
     ap.add_argument("--json", default=None, help="write results with provenance here")
     return ap.parse_args(argv)
 
@@ -158,8 +165,9 @@ def main(argv=None):
         for core in (args.cpp_core, args.our_core):
             if core >= ncpu:
                 raise pc.PeerError(f"core {core} does not exist (this machine has {ncpu})")
+        pc.patches_without(args.without_patch)          # bad names: one line, before work
         info = pc.build(source, args.cache_dir, args.rebuild,
-                        log=lambda m: print(m, flush=True))
+                        log=lambda m: print(m, flush=True), without=args.without_patch)
     except pc.PeerError as e:
         error(str(e))
     commit = args.peer_commit or pc.source_commit(source)
@@ -271,7 +279,8 @@ def main(argv=None):
                      "source_dir": source, "source_commit": commit,
                      "source_hash": info["hash"], "cache_dir": info["cache_dir"],
                      "patches": [{"name": p.name, "file": p.path, "why": p.why}
-                                 for p in pc.PATCHES],
+                                 for p in pc.patches_without(args.without_patch)],
+                     "without_patches": sorted(args.without_patch),
                      "compiler": info["compiler_version"], "flags": info["flags"]},
             "cells": results,
         }

@@ -163,6 +163,23 @@ PATCHES = (
 )
 
 
+# Patches that change the model the C++ plays rather than keep it from crashing or count
+# its steps: ``--without-patch NAME`` builds the C++ without one of them, to see what the
+# published code does (e.g. whether the leak explains a published number). The others are
+# always applied: without ``glue`` Assembly reads past an empty vector, without
+# ``hotel_ftable`` hotel RAGE aborts, and the counters are how the runs are read.
+OPTIONAL_PATCHES = ("q27", "hotel_reset")
+
+
+def patches_without(names=()) -> tuple:
+    """PATCHES less ``names`` (each one of OPTIONAL_PATCHES, else PeerError)."""
+    bad = sorted(set(names) - set(OPTIONAL_PATCHES))
+    if bad:
+        raise PeerError(f"--without-patch: {', '.join(bad)} cannot be left out; allowed: "
+                        f"{', '.join(OPTIONAL_PATCHES)}")
+    return tuple(p for p in PATCHES if p.name not in set(names))
+
+
 # ---------------------------------------------------------------------------- input
 
 def validate_source(source_dir: str) -> str:
@@ -250,9 +267,12 @@ def parse_cells(text: str, sims: int | None = None, setting: str | None = None,
 
 # ---------------------------------------------------------------------------- build
 
-def source_hash(source_dir: str) -> str:
-    """Content hash of the folder (names and bytes) plus the patch version and flags."""
-    h = hashlib.sha256(f"patches={PATCH_VERSION} flags={' '.join(CXXFLAGS)}\n".encode())
+def source_hash(source_dir: str, without=()) -> str:
+    """Content hash of the folder (names and bytes) plus the patch version, the patches
+    left out and the flags."""
+    left_out = f" without={','.join(sorted(without))}" if without else ""
+    h = hashlib.sha256(f"patches={PATCH_VERSION}{left_out} flags={' '.join(CXXFLAGS)}\n"
+                       .encode())
     for root, dirs, files in os.walk(source_dir):
         dirs.sort()
         for f in sorted(files):
@@ -309,20 +329,22 @@ def find_compiler() -> str:
 
 
 def build(source_dir: str, cache_root: str | None = None, rebuild: bool = False,
-          log=print) -> dict:
+          log=print, without=()) -> dict:
     """Copy, patch and build the planner in ``cache_root/<hash>``; reuse a finished build.
+    ``without``: optional patches left out (:data:`OPTIONAL_PATCHES`; its own build).
 
     Returns {"exe", "cache_dir", "hash", "patches", "compiler", "flags", "build_seconds",
     "cached"}."""
     import time
+    patches = patches_without(without)
     source_dir = validate_source(source_dir)
-    key = source_hash(source_dir)
+    key = source_hash(source_dir, without)
     cache_dir = os.path.join(cache_root or default_cache_root(), key)
     exe = os.path.join(cache_dir, EXE_NAME)
     ok_marker = os.path.join(cache_dir, "BUILD_OK")
     cxx = find_compiler()
     info = {"exe": exe, "cache_dir": cache_dir, "hash": key,
-            "patches": [p.name for p in PATCHES], "compiler": cxx,
+            "patches": [p.name for p in patches], "compiler": cxx,
             "compiler_version": _first_line([cxx, "--version"]), "flags": list(CXXFLAGS)}
     if not rebuild and os.path.isfile(ok_marker) and os.access(exe, os.X_OK):
         return {**info, "build_seconds": 0.0, "cached": True}
@@ -330,7 +352,7 @@ def build(source_dir: str, cache_root: str | None = None, rebuild: bool = False,
     if os.path.exists(cache_dir):
         shutil.rmtree(cache_dir)
     shutil.copytree(source_dir, src, symlinks=False)
-    apply_patches(src)
+    apply_patches(src, patches)
     sources = sorted(f for f in os.listdir(src) if f.endswith(".cpp"))
     cmd = ["nice", cxx, *CXXFLAGS, "-o", exe, *sources]
     log(f"building the C++ planner in {cache_dir} ({len(sources)} files, about a minute)")

@@ -265,6 +265,24 @@ def test_script_bad_input(tmp_path):
     assert_one_line_error(run_script(src, "--cells", "maintenance-dqn"), "unknown cell")
     assert_one_line_error(run_script(src, "--episodes", "0"), "positive integer")
     assert_one_line_error(run_script(src, "--our-core", "4096"), "core 4096 does not exist")
+    assert_one_line_error(run_script(src, "--without-patch", "glue"),
+                          "--without-patch: glue cannot be left out", "allowed: q27, hotel_reset")
+
+
+def test_without_patch_leaves_the_model_patch_out(tmp_path):
+    # --without-patch q27: the published CreateStartState (the leak) in its own cached
+    # build; every other patch still applied; a name that is not optional is refused.
+    assert [p.name for p in pc.patches_without(["q27"])] == [
+        p.name for p in pc.PATCHES if p.name != "q27"]
+    src = fake_rageplan(str(tmp_path / "rp"))
+    assert "q27" not in pc.apply_patches(src, pc.patches_without(["q27"]))
+    assert "state->po_truck.clear();" not in open(os.path.join(src, "assembly_robot.cpp")).read()
+    assert "needsGlue = {true, true};" in open(os.path.join(src, "assembly_worker.h")).read()
+    clean = fake_rageplan(str(tmp_path / "clean"))
+    assert pc.source_hash(clean) != pc.source_hash(clean, ["q27"])
+    assert pc.source_hash(clean, ["q27", "hotel_reset"]) == pc.source_hash(clean, ["hotel_reset", "q27"])
+    with pytest.raises(pc.PeerError, match="steps cannot be left out"):
+        pc.patches_without(["steps"])
 
 
 @pytest.mark.skipif(not HAVE_GXX, reason="no C++ compiler")
