@@ -61,17 +61,13 @@ def test_doubled_phases_keep_every_episode(planner, doubled):
     assert "optimization_barrier" in doubled_text and "optimization_barrier" not in text
 
 
-def test_step_cost_bad_input_is_one_line():
-    res = subprocess.run([sys.executable, "scripts/step_cost.py", "--cells", "tiger-pomcp"],
+@pytest.mark.parametrize("args, words", [
+    (["--cells", "tiger-pomcp"], ["--cells", "maintenance, assembly"]),
+    (["--latency-parallel", "0,8"], ["--latency-parallel", "1..32"]),
+])
+def test_step_cost_bad_input_is_one_line(args, words):
+    res = subprocess.run([sys.executable, "scripts/step_cost.py", *args],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--cells" in lines[0] and "maintenance, assembly" in lines[0]
-
-
-def test_step_cost_bad_latency_parallel_is_one_line():
-    res = subprocess.run([sys.executable, "scripts/step_cost.py", "--latency-parallel", "0,8"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 2, res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--latency-parallel" in lines[0] and "1..32" in lines[0]
+    assert len(lines) == 1 and all(w in lines[0] for w in words), lines
