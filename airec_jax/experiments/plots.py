@@ -499,8 +499,8 @@ def table1(data: dict, paper: Optional[dict], meta: str = "",
         "# Table 1: performance summary",
         "",
         "Average discounted return \u00b1 standard error. *Ours, best*: the budget with the "
-        "highest mean among those run (its simulations per step in brackets; picking the "
-        "maximum of noisy means flatters it slightly). *Ours, largest*: the largest budget "
+        "highest mean among those run to the most episodes (its simulations per step in "
+        "brackets; picking the maximum of noisy means flatters it slightly). *Ours, largest*: the largest budget "
         "run. *Paper*: its Table 1, whose values are the "
         f"{PAPER_TABLE_SIMS}-simulation points of its figures."
         + (f" Ours: {meta}." if meta else ""),
@@ -519,7 +519,12 @@ def table1(data: dict, paper: Optional[dict], meta: str = "",
             if not pts and not ref:
                 continue
             if pts:
-                best = max(pts, key=lambda p: p[1])
+                # Best among the budgets run to the most episodes: a cell still being
+                # played (fewer episodes, a wider SE) does not win on a lucky start.
+                counts = {p[0]: episodes.get((domain, setting, planner, p[0])) for p in pts}
+                most = max((c for c in counts.values() if c is not None), default=None)
+                full = [p for p in pts if most is None or counts[p[0]] == most]
+                best = max(full, key=lambda p: p[1])
                 last = pts[-1]
                 ours_best = _fmt(best[1], best[2], best[0])
                 ours_last = _fmt(last[1], last[2], last[0])

@@ -243,3 +243,19 @@ def test_cells_of_another_rollout_or_generator_are_their_own_series():
     assert keys == [("rocksample", "7x8", p) for p in
                     ("pomcp", "pomcp-preferred", "pomcp-preferred-threefry13",
                      "pomcp-threefry13")]
+
+
+def test_table1_best_ignores_cells_still_being_played(tmp_path):
+    # A cell at fewer episodes than the others (a sweep still playing it) has a higher
+    # mean: "Ours, best" is the best of the full cells; "largest" still shows the partial
+    # cell with its episode count.
+    for sims, mean in ((256, -20.0), (512, -18.0)):
+        fake_cell(tmp_path, "maintenance", "medium", "rage", sims, mean)
+    fake_cell(tmp_path, "maintenance", "medium", "rage", 1024, -10.0, episodes=32)
+    plots.make_all(str(tmp_path), PAPER)
+    text = open(os.path.join(tmp_path, "table1.md")).read()
+    row = next(ln for ln in text.splitlines() if ln.startswith("|  | RAGE |")
+               and "(512)" in ln)
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[2] == "-18.00 \u00b1 1.00 (512)"
+    assert cells[3] == "-10.00 \u00b1 1.00 (1024, 32 ep)"
