@@ -123,3 +123,37 @@ def test_readme_tables_results_are_the_committed_ones():
         assert f"{float(r['discounted_return_mean']):.2f}" == mean, (planner, sims)
         assert f"{float(r['discounted_return_se']):.2f}" == se, (planner, sims)
         assert int(r["episodes"]) == 100 and r["git_commit"]
+
+
+def _table_blocks(text: str) -> list:
+    """The Markdown tables of ``text`` (lines starting with "|", indentation stripped)."""
+    blocks, cur = [], []
+    for line in text.splitlines() + [""]:
+        if line.strip().startswith("|"):
+            cur.append(line.strip())
+        elif cur:
+            blocks.append(cur)
+            cur = []
+    return blocks
+
+
+def test_readme_table1_is_the_one_the_committed_cells_give():
+    """The README's Table 1 is results/paper/table1.md, and that file is what
+    ``airec plot results/paper`` writes from the committed cells (regenerate both when
+    cells are committed)."""
+    from airec_jax.experiments import plots
+    folder = os.path.join(REPO, "results", "paper")
+    records = plots.load_results(folder)
+    episodes = {(r["domain"], r["setting"], r["planner"], int(r["sims"])): int(r["episodes"])
+                for r in records}
+    paper = plots.load_paper(plots.find_paper_results())
+    fresh = plots.table1(plots.curves(records), paper, plots._meta(records),
+                         episodes)
+    committed = open(os.path.join(folder, "table1.md"), encoding="utf-8").read()
+    assert _table_blocks(fresh) == _table_blocks(committed)
+    readme = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
+    tables = _table_blocks(committed)
+    assert len(tables) == 2
+    for table in tables:
+        assert "\n".join(table) in "\n".join(
+            "\n".join(b) for b in _table_blocks(readme)), table[0]
