@@ -165,7 +165,6 @@ def main(argv=None):
         for core in (args.cpp_core, args.our_core):
             if core >= ncpu:
                 raise pc.PeerError(f"core {core} does not exist (this machine has {ncpu})")
-        pc.patches_without(args.without_patch)          # bad names: one line, before work
         info = pc.build(source, args.cache_dir, args.rebuild,
                         log=lambda m: print(m, flush=True), without=args.without_patch)
     except pc.PeerError as e:

@@ -143,12 +143,8 @@ def test_readme_table1_is_the_one_the_committed_cells_give():
     cells are committed)."""
     from airec_jax.experiments import plots
     folder = os.path.join(REPO, "results", "paper")
-    records = plots.load_results(folder)
-    episodes = {(r["domain"], r["setting"], r["planner"], int(r["sims"])): int(r["episodes"])
-                for r in records}
-    paper = plots.load_paper(plots.find_paper_results())
-    fresh = plots.table1(plots.curves(records), paper, plots._meta(records),
-                         episodes)
+    fresh = plots.table1_of(plots.load_results(folder),
+                            plots.load_paper(plots.find_paper_results()))
     committed = open(os.path.join(folder, "table1.md"), encoding="utf-8").read()
     assert _table_blocks(fresh) == _table_blocks(committed)
     readme = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()

@@ -500,8 +500,8 @@ def table1(data: dict, paper: Optional[dict], meta: str = "",
         "",
         "Average discounted return \u00b1 standard error. *Ours, best*: the budget with the "
         "highest mean among those run to the most episodes (its simulations per step in "
-        "brackets; picking the maximum of noisy means flatters it slightly). *Ours, largest*: the largest budget "
-        "run. *Paper*: its Table 1, whose values are the "
+        "brackets; picking the maximum of noisy means flatters it slightly). *Ours, "
+        "largest*: the largest budget run. *Paper*: its Table 1, whose values are the "
         f"{PAPER_TABLE_SIMS}-simulation points of its figures."
         + (f" Ours: {meta}." if meta else ""),
         "",
@@ -608,6 +608,16 @@ def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
             written.append(plot_problem(
                 data, domain, setting,
                 os.path.join(fig_dir, figure_name(domain, setting)), meta))
+    table_path = os.path.join(results_dir, "table1.md")
+    write_text_atomic(table_path, table1_of(records, paper, data, meta))
+    written.append(table_path)
+    return written
+
+
+def table1_of(records: list, paper: Optional[dict], data: Optional[dict] = None,
+              meta: Optional[str] = None) -> str:
+    """Table 1 (as ``table1.md`` holds it) of the cell records of a results folder
+    (:func:`load_results`); ``data`` and ``meta`` are derived from them unless given."""
     episodes = {}
     for r in records:
         try:
@@ -615,7 +625,5 @@ def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
                 int(r["episodes"])
         except (KeyError, TypeError, ValueError):
             continue
-    table_path = os.path.join(results_dir, "table1.md")
-    write_text_atomic(table_path, table1(data, paper, meta, episodes))
-    written.append(table_path)
-    return written
+    return table1(curves(records) if data is None else data, paper,
+                  _meta(records) if meta is None else meta, episodes)
