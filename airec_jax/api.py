@@ -152,7 +152,7 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
                        one(belief), one(jnp.maximum(count, 1)), jax.tree.map(one, table),
                        jnp.full((1,), cfg.searches))     # random: an empty tree
     out = jax.tree.map(lambda x: x[0], out)
-    a = choose_action(domain, cfg, belief, feature_on, k_final, out, params)
+    a = choose_action(domain, cfg, knobs, belief, feature_on, k_final, out, params)
     t = out.tree
     visits = t.child_visits[ROOT]
     q = jnp.where(visits > 0, q_values(t, ROOT), jnp.nan)

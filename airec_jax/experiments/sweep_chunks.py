@@ -13,9 +13,11 @@ K is ``chunk_episodes`` when given (``airec sweep --chunk-episodes K``, or the c
 hand (:class:`Estimator`): what this sweep measured for the cell, else the cell file's
 own parts, else the nearest budget of a finished cell of the same domain and planner in
 the folder (scaled by the budget), else a conservative guess from the domain's
-``max_steps`` and the budget. K is rounded down to a power of two, so a long cell plays
-through few distinct batch shapes (each shape compiles once, then comes from the
-persistent compilation cache).
+``max_steps`` and the budget. K is sized for the largest budget of the cell's capacity
+bucket (:mod:`airec_jax.search.capacity`; the cell's own with the default buckets) and
+rounded down to a power of two, so the budgets of one bucket play chunks of one shape and
+share one executable, and a long cell plays through few distinct batch shapes (each
+compiles once, then comes from the persistent compilation cache).
 
 :class:`CellRun` is one cell's state in a running sweep: its finished episodes, its
 record and, while a schema-1 file is replayed to gain per-episode intention metrics,
@@ -122,13 +124,29 @@ class Estimator:
         """K for one batch of ``runs`` (the cells played together)."""
         if explicit is not None:
             return int(explicit)
-        per_batch_episode = sum(self.seconds(r)[0] for r in runs)
+        per_batch_episode = sum(self.seconds(r)[0] * _bucket_scale(r.cell) for r in runs)
         return floor_pow2(CHUNK_SECONDS / per_batch_episode) if per_batch_episode > 0 \
             else max(r.left for r in runs)
 
     def remaining(self, runs) -> float:
         """Run seconds left for ``runs`` (their episodes still to play)."""
         return sum(r.left * self.seconds(r)[0] for r in runs if r.live)
+
+
+def _bucket_scale(cell: Cell) -> float:
+    """The largest budget of the cell's capacity bucket over its own (1.0 with the
+    default factor-2 buckets and a power-of-two budget): the chunk is sized as if the cell
+    cost what the bucket's top budget costs, so every budget of one bucket gets the same K
+    and plays on one executable."""
+    from airec_jax.search import capacity
+    if not isinstance(cell.sims, int) or cell.sims <= 0:
+        return 1.0
+    try:
+        from airec_jax.model import registry
+        dom = registry.get(cell.domain, cell.setting).domain
+    except Exception:  # noqa: BLE001 - an unknown domain fails where the cell runs
+        return 1.0
+    return capacity.sims_capacity(dom, cell.sims) / cell.sims
 
 
 def _max_steps(cell: Cell) -> int:

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from airec_jax import rng
 from airec_jax.model import intentions
 from airec_jax.play import belief as belief_lib
-from airec_jax.search import relevance
+from airec_jax.search import relevance, switches
 from airec_jax.search.search_core import final_action
 from airec_jax.search.tree import ROOT, q_values
 
@@ -132,13 +132,14 @@ def search_count(c: EpisodeCarry):
     return jnp.maximum(c.count, 1)
 
 
-def choose_action(domain, cfg, belief, feature_on, key, out, params):
+def choose_action(domain, cfg, knobs, belief, feature_on, key, out, params):
     """The planner's action after search ``out`` (SearchOutput) from ``belief``: the
     final root choice among the legal actions (of the belief's first particle), minus the
     actions IRE switched off."""
     legal = domain.legal_actions(belief[0], params)
     if cfg.use_ire:
-        legal = legal & relevance.final_action_mask(domain, feature_on)
+        keep = relevance.final_action_mask(domain, feature_on)
+        legal = legal & (keep | ~switches.ire_on(knobs))
     return final_action(domain, key, out.tree, legal)
 
 
@@ -154,8 +155,13 @@ def observe(domain, cfg, knobs, params, belief, count, feature_on, out, action, 
                                            knobs=knobs)
     table = out.table
     if cfg.use_ire:
-        feature_on, table = relevance.revise_features(domain, knobs, k_ire, table)
-        new_bel = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
+        # PGS on RAGE's program (airec_jax.search.switches): its table stayed empty, so
+        # the revision leaves it empty; every feature stays on, the belief as it is.
+        on = switches.ire_on(knobs)
+        revised, table = relevance.revise_features(domain, knobs, k_ire, table)
+        feature_on = jnp.where(on, revised, feature_on)
+        applied = jax.vmap(domain.apply_features, in_axes=(0, None))(new_bel, feature_on)
+        new_bel = jnp.where(on, applied, new_bel)
     return new_bel, new_count, kept, table, feature_on
 
 
@@ -166,7 +172,7 @@ def real_step(domain, cfg, knobs, params, c: EpisodeCarry, keys, out,
     planner's ``params``)."""
     _, k_final, k_env, k_bel_up, k_fb, k_ire = keys
     t = c.t
-    a_plan = choose_action(domain, cfg, c.belief, c.feature_on, k_final, out, params)
+    a_plan = choose_action(domain, cfg, knobs, c.belief, c.feature_on, k_final, out, params)
     a_fb = relevance.rollout_action(domain, cfg, k_fb, c.state, params)
     a = jnp.where(c.fallback, a_fb, a_plan)
     s2, z, r, done = domain.step(k_env, c.state, a, params if env_params is None

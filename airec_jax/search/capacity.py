@@ -22,8 +22,9 @@ capacity 2048 run 1.22x the exact time, 300 sims in 2048 1.57x). So F = 2 is the
 for runs, and F = 8 pays where compiling dominates (the test suite, short explorations).
 
 :func:`shared` turns a (config, knobs) pair into the executable's: the config with its
-budget replaced by the capacities, and the knobs with the true budget added under
-:data:`SIMS` and :data:`PARTICLES`. Code below the batch layer reads the budget through
+budget replaced by the capacities (and PGS mapped onto RAGE's program,
+:mod:`airec_jax.search.switches`), and the knobs with the true budget added under
+:data:`SIMS` and :data:`PARTICLES` (and the IRE switch). Code below the batch layer reads the budget through
 :func:`sims`, :func:`particles` and :func:`transforms`, which return the traced value
 when it is there and the static one otherwise (the sequential reference, the lock-step
 runner, the API's single searches).
@@ -63,21 +64,33 @@ def bucket(n: int, f: int | None = None) -> int:
 
 
 def exec_config(domain, cfg):
-    """``cfg`` with its budget replaced by the capacities of its bucket. Keeps the exact
-    capacity (no sharing) where the bucket's tree would not fit the hash key space
-    (:func:`airec_jax.play.preflight.max_simulations`)."""
-    n_cap = bucket(cfg.num_simulations)
-    if n_cap > max_simulations(domain):
-        n_cap = cfg.num_simulations
-    return dataclasses.replace(cfg, num_simulations=n_cap, num_particles=bucket(cfg.particles))
+    """The config of the executable that plays ``cfg``: its budget replaced by the
+    capacities of its bucket (the exact capacity, no sharing, where the bucket's tree
+    would not fit the hash key space, :func:`max_simulations`), and PGS mapped onto
+    RAGE's program (:func:`airec_jax.search.switches.shared_config`)."""
+    from airec_jax.search import switches
+    return dataclasses.replace(switches.shared_config(cfg),
+                               num_simulations=sims_capacity(domain, cfg.num_simulations),
+                               num_particles=bucket(cfg.particles))
+
+
+def sims_capacity(domain, n: int) -> int:
+    """The tree capacity that budget ``n`` of ``domain`` runs in: its bucket, or ``n``
+    itself where the bucket's tree would not fit the hash key space."""
+    cap = bucket(n)
+    return n if cap > max_simulations(domain) else cap
 
 
 def shared(domain, cfg, knobs):
     """(config, knobs) of the bucket executable that plays ``cfg``'s budget: the
-    :func:`exec_config` and ``knobs`` with the budget (N, P) added, traced."""
+    :func:`exec_config` and ``knobs`` with the budget (N, P) and the planner's traced
+    switches (:mod:`airec_jax.search.switches`: PGS and RAGE share one program) added."""
     import jax.numpy as jnp
+
+    from airec_jax.search import switches
     return exec_config(domain, cfg), dict(knobs, **{SIMS: jnp.int32(cfg.num_simulations),
-                                                    PARTICLES: jnp.int32(cfg.particles)})
+                                                    PARTICLES: jnp.int32(cfg.particles)},
+                                          **switches.knobs(cfg))
 
 
 def sims(cfg, knobs):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import phases
+from airec_jax.search import phases, switches
 from airec_jax.search.lane_state import Pending
 from airec_jax.search.search_core import discounted_suffix, path_returns
 
@@ -43,7 +43,8 @@ def pending(eng, lanes, ends, slot, key, node) -> Pending:
         lanes.path_prefix, lanes.acc, lanes.tree_len, tail)
     ire = last_ok = None
     if eng.cfg.use_ire:
-        ire = jax.vmap(lambda r, n: discounted_suffix(r, n, eng.gf))(lanes.path_reward, length)
+        ire = switches.gated(eng.knobs, lambda pr: jax.vmap(
+            lambda r, n: discounted_suffix(r, n, eng.gf))(pr, length), lanes.path_reward)
         # A terminal last tree step passes its reward up but updates no entry.
         last_ok = ~(lanes.term & (lanes.tree_len == lanes.depth))
     return Pending(length=length, returns=returns, ire=ire, last_ok=last_ok, slot=slot, key=key,
@@ -71,11 +72,14 @@ def _add_paths(eng, arrays, lanes, pend: Pending, drop):
         cv = cv.at[b, row, act].add(1, mode="drop")
         val = val.at[b, row, act].add(g, mode="drop")
         if tn is not None and E > 0:      # a domain without IRE entries: no table
-            e = eng.entry_of[act]
-            ok = (e >= 0) & ((d < pend.length[lane] - 1) | pend.last_ok[lane]) & ~drop
-            e = jnp.where(ok, e, E)
-            tn = tn.at[b, e].add(1.0, mode="drop")
-            ts = ts.at[b, e].add(pend.ire[lane, d], mode="drop")
+            def table_add(tab):
+                e = eng.entry_of[act]
+                ok = (e >= 0) & ((d < pend.length[lane] - 1) | pend.last_ok[lane]) & ~drop
+                e = jnp.where(ok, e, E)
+                return (tab[0].at[b, e].add(1.0, mode="drop"),
+                        tab[1].at[b, e].add(pend.ire[lane, d], mode="drop"))
+            # PGS on RAGE's program (airec_jax.search.switches): no update
+            tn, ts = switches.gated(eng.knobs, table_add, (tn, ts))
         if vn is not None:
             vn = vn.at[b, row].add(-1, mode="drop")
             vc = vc.at[b, row, act].add(-1, mode="drop")

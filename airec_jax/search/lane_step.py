@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import phases, relevance, tree as tree_lib
+from airec_jax.search import phases, relevance, switches, tree as tree_lib
 from airec_jax.search.lane_backup import pending
 from airec_jax.search.lane_state import PATH_FIELDS, Lane, paths_of, where_lanes
 from airec_jax.search.search_core import d1_update, rollout_step, simulate_step, step_keys
@@ -148,7 +148,8 @@ def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
     lanes2 = lanes2.replace(
         path_node=put(lanes.path_node, node), path_action=put(lanes.path_action, a),
         path_prefix=put(lanes.path_prefix, lanes.acc),
-        path_reward=put(lanes.path_reward, r) if eng.cfg.use_ire else lanes.path_reward)
+        path_reward=(switches.gated(eng.knobs, lambda pr: put(pr, r), lanes.path_reward)
+                     if eng.cfg.use_ire else lanes.path_reward))
     pend = phases.run("backup", lambda *x: pending(eng, *x), lanes2, ends, *insert)
     d1 = phases.scatter("path_writes", lambda rec, i: rec.write((tid, i), lanes2), d1,
                         jnp.where(ends, lanes2.sim, eng.N_cap),     # N_cap: dropped

@@ -12,7 +12,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from airec_jax.search import capacity, phases, relevance, tree as tree_lib
+from airec_jax.search import capacity, phases, relevance, switches, tree as tree_lib
 from airec_jax.search.tree import EMPTY, ROOT
 
 
@@ -185,7 +185,7 @@ def backup_of(setup: SearchSetup, path, length, tail, tree_term, ends=True) -> B
     ent = F = None
     if setup.cfg.use_ire:
         F = discounted_suffix(path["path_reward"], length, setup.gf)
-        upd = valid & ~((t == length - 1) & tree_term)
+        upd = valid & ~((t == length - 1) & tree_term) & switches.ire_on(setup.knobs)
         ent = jnp.where(upd, setup.entry_of[path["path_action"]], -1)
         ent = jnp.where(ent >= 0, ent, setup.n_entries)
     return Backup(rows=rows, actions=path["path_action"], returns=G, entries=ent,

@@ -17,6 +17,7 @@ from tests.helpers import (airec_in_process, assert_one_line_cli_error, kill_swe
                            sweep_args)
 
 from airec_jax.experiments import sweep
+from airec_jax.model import registry
 from airec_jax.experiments.sweep_cells import (EPISODE_ARRAYS, EPISODE_COLUMNS, cell_statistics,
                                    read_cell_file, validate_record)
 from airec_jax.experiments.sweep_chunks import CHUNK_SECONDS, CellRun, Estimator, floor_pow2
@@ -231,6 +232,30 @@ def test_chunk_sizes_follow_the_measured_time_per_episode():
     assert est.remaining([r]) == 100.0 and r.next_chunk(16).episodes == 100
     assert r.next_chunk(4).first_episode == 90 and r.next_chunk(4).episodes == 94
     assert [floor_pow2(x) for x in (0.3, 1, 2, 3, 4, 1000)] == [1, 1, 2, 2, 4, 512]
+
+
+def test_budgets_of_one_bucket_play_chunks_of_one_shape(monkeypatch):
+    # K is sized for the bucket's largest budget, so the budgets of one capacity bucket
+    # play batches of one shape and share one executable (a cold `airec sweep --preset
+    # paper --compile-only` at factor 8 compiles 18 executables, not 54).
+    est = Estimator()
+    est.add({"domain": "maintenance", "planner": "rage", "sims": 8192, "episodes": 20,
+             "wall_seconds": 60.0, "batch_cells": 3, "batch_episodes": 60})
+    k = lambda sims: est.chunk_episodes([CellRun(sweep.Cell("maintenance", "medium",
+                                                            "rage", sims, 100))])
+    # factor 2 (the default; the tests run at 8): each doubling budget is its own
+    # bucket, chunks halve with it
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "2")
+    assert [k(s) for s in (4096, 8192, 16384)] == [1024, 512, 256]
+    assert k(3000) == k(4096)               # a budget between buckets: sized for its bucket
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
+    assert [k(s) for s in (4096, 8192, 16384)] == [256] * 3        # bucket 16384
+    assert [k(s) for s in (32768, 65536, 131072)] == [32] * 3       # bucket 131072
+    # a bucket whose tree would not fit the key space runs at its exact budget
+    from airec_jax.search import capacity
+    dom = registry.get("maintenance", "medium").domain
+    big = capacity.max_simulations(dom)
+    assert capacity.sims_capacity(dom, big) == big < capacity.bucket(big)
 
 
 def test_rounds_play_the_least_advanced_cells_first(tmp_path):

@@ -1,4 +1,6 @@
 """Capacity buckets: one executable per bucket of budgets, bit-identical to an exact one."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,27 @@ def test_compile_cell_reuses_the_bucket_executable(monkeypatch):
     assert executable_key("tiger", None, "pomcp", 9, 3, seed=7) == key
     assert executable_key("tiger", None, "pomcp", 40, 3) != key
     assert executable_key("tiger", None, "pomcp", 24, 4) != key     # another batch shape
+
+
+def test_pgs_and_rage_share_one_executable(monkeypatch):
+    # PGS is RAGE with IRE switched off by a traced flag (airec_jax.search.switches), so
+    # one program serves both; POMCP keeps its own (no PGS look-ahead to pay for).
+    from airec_jax.config import PlannerConfig
+    from airec_jax.play.runner import executable_key
+    from airec_jax.search import switches
+    monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
+    key = lambda planner, sims=24, **kw: executable_key("maintenance", "medium", planner,
+                                                         sims, 3, **kw)
+    assert key("pgs") == key("rage") == key("pgs", sims=9) != key("pomcp")
+    assert key("rage", ire=False) == key("rage")
+    assert key("pgs", shaping=False) != key("pgs")           # another code path
+    for planner, on in (("pgs", False), ("rage", True)):
+        cfg = PlannerConfig(planner=planner, num_simulations=24)
+        _, kn = capacity.shared(MAINT, cfg, {})
+        assert bool(kn[switches.IRE_ON]) is on
+        assert capacity.exec_config(MAINT, cfg).use_ire
+    pomcp = PlannerConfig(num_simulations=24)
+    assert switches.IRE_ON not in capacity.shared(MAINT, pomcp, {})[1]
+    assert capacity.exec_config(MAINT, pomcp) == dataclasses.replace(pomcp, num_simulations=32,
+                                                                     num_particles=32)
+    assert switches.ire_on({}) is True and switches.ire_on(None) is True

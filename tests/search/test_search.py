@@ -186,6 +186,8 @@ _pomcp, _rage = pytest.mark.xdist_group("eq-pomcp"), pytest.mark.xdist_group("eq
     pytest.param("rage", "lockstep", marks=[_slow, _rage]),
     pytest.param("rage", (3, 2, 3), marks=[_slow, _rage]),
     pytest.param("rage", (9, 1, 8), marks=[_slow, _rage]),
+    # PGS plays on RAGE's program with IRE switched off (airec_jax.search.switches)
+    pytest.param("pgs", (3, 2, 3), marks=[_slow, _rage]),
 ], ids=lambda v: v if isinstance(v, str) else "L={}-K={}-burst={}".format(*v))
 def test_lane_search_equals_reference(planner, runner):
     cfg, keys, p, knobs, ref = _reference_run(planner)
