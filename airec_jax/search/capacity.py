@@ -15,7 +15,7 @@ Budgets are bucketed by powers of a factor F from :data:`BASE` = 32: with the de
 F = 2 a budget runs in the next power of two (exactly its own size for the usual doubling
 budgets, at most 2x otherwise); ``AIREC_CAPACITY_FACTOR=8`` gives buckets 32, 256, 2048,
 16384, 131072, so the paper's 13 budgets compile 5 executables per domain and planner
-instead of 13. The price is the O(capacity) part of a real step (resetting trees, the
+instead of 13 (and PGS shares RAGE's). The price is the O(capacity) part of a real step (resetting trees, the
 depth-1 record, the belief buffer and its intention readout), measured with
 ``scripts/capacity_overhead.py`` (Maintenance POMCP, 100 episodes, one core: 1024 sims in
 capacity 2048 run 1.22x the exact time, 300 sims in 2048 1.57x). So F = 2 is the default

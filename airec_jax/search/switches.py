@@ -9,10 +9,15 @@ every feature on and leaves the belief and the legal actions alone. Random draws
 move: the IRE key of a real step is split whether or not it is used, and the search
 draws nothing for IRE.
 
+IRE's search work (the path rewards, their discounted suffixes, the table's scatters) sits
+behind ``lax.cond`` branches that carry only small arrays (:func:`gated`), so PGS skips it:
+computing it and dropping it cost PGS about 20 % on Maintenance at 1024 sims; behind the
+branches PGS runs as fast as on its own program (``scripts/ab_worktrees.py``).
+
 So a sweep of both planners compiles one executable per domain and capacity bucket where
-it compiled two (Maintenance: 10 of the paper preset's 15 relevance executables at
-factor 8 become 5), and POMCP keeps its own, smaller program: it would pay for the PGS
-look-ahead of every rollout step.
+it compiled two (the paper preset at factor 8: 10 relevance executables where there were
+20), and POMCP keeps its own, smaller program: it would pay for the PGS look-ahead of
+every rollout step.
 
 :func:`shared_config` maps a config to its executable's (the IRE code path on, the
 planner named ``rage``); :func:`knobs` gives the flag to add to the traced knobs; code
