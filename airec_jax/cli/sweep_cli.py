@@ -198,7 +198,7 @@ def _compile_only(cells, batched=True, chunk_episodes=None):
 
     import jax
 
-    from airec_jax.play.runner import compile_cell, executable_key
+    from airec_jax.play.runner import compile_cell, executable_key, usable_cpu_cores
     from airec_jax.experiments.sweep import batch_groups, order_cells
     cells = order_cells(cells)          # cmd_sweep has turned the compilation cache on
     t_all = time.perf_counter()
@@ -218,9 +218,7 @@ def _compile_only(cells, batched=True, chunk_episodes=None):
     first = {}
     for (g, kw), k in zip(runs, keys):
         first.setdefault(k, (g[0], kw))
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
-        else (os.cpu_count() or 1)
-    jobs = max(1, min(cores, len(first)))
+    jobs = max(1, min(usable_cpu_cores(), len(first)))
     with ThreadPoolExecutor(jobs) as pool:
         futures = {k: pool.submit(compile_cell, **kw) for k, (_, kw) in first.items()}
         seconds = 0.0

@@ -49,15 +49,25 @@ def enable_compilation_cache(path: str | None = None) -> None:
     _CACHE_READY = True
 
 
+def usable_cpu_cores() -> int:
+    """The CPU cores this process may run on: its affinity set (``taskset``, a batch
+    scheduler's cgroup), not the machine's count, where the platform says."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
+
+
 def use_all_cpu_cores() -> None:
-    """Expose each CPU core as a JAX host device (unless XLA_FLAGS already sets a count),
-    so the episode batch is sharded over the cores: one XLA CPU computation runs its
-    loop on one core. Must run before JAX initialises its backends; a no-op on GPU runs
-    (only the CPU platform reads the flag). ``AIREC_CPU_DEVICES=N`` overrides the count."""
+    """Expose each usable CPU core (:func:`usable_cpu_cores`) as a JAX host device (unless
+    XLA_FLAGS already sets a count), so the episode batch is sharded over the cores: one
+    XLA CPU computation runs its loop on one core. A job given 4 cores of a 64-core node
+    gets 4 devices, not 64 that share 4 cores (and compile a larger program). Must run
+    before JAX initialises its backends; a no-op on GPU runs (only the CPU platform reads
+    the flag). ``AIREC_CPU_DEVICES=N`` overrides the count."""
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" in flags:
         return
-    n = os.environ.get("AIREC_CPU_DEVICES") or str(os.cpu_count() or 1)
+    n = os.environ.get("AIREC_CPU_DEVICES") or str(usable_cpu_cores())
     if not n.isdigit() or int(n) < 1:
         raise ConfigError(f"AIREC_CPU_DEVICES must be a positive integer, got {n!r}")
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()

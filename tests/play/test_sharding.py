@@ -41,3 +41,24 @@ def test_two_host_devices_match_one():
     from airec_jax.play.runner import run_cell
     single = run_cell("tiger", None, "pomcp", 16, 4, 0)
     assert single["episode_returns"] == out["returns"]
+
+
+def test_one_device_per_usable_core(monkeypatch):
+    # A job pinned to some cores (taskset, a batch scheduler) gets one device per core it
+    # may use, not per core of the machine; AIREC_CPU_DEVICES and XLA_FLAGS still win.
+    from airec_jax.play import runner
+    monkeypatch.delenv("AIREC_CPU_DEVICES", raising=False)
+    if hasattr(os, "sched_getaffinity"):
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3})
+        monkeypatch.setattr(os, "cpu_count", lambda: 64)
+        assert runner.usable_cpu_cores() == 1
+    for env, want in (({}, f"count={runner.usable_cpu_cores()}"),
+                      ({"AIREC_CPU_DEVICES": "3"}, "count=3")):
+        monkeypatch.setenv("XLA_FLAGS", "--foo")
+        for k, v in env.items():
+            monkeypatch.setenv(k, v)
+        runner.use_all_cpu_cores()
+        assert os.environ["XLA_FLAGS"] == f"--foo --xla_force_host_platform_device_count={want[6:]}"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    runner.use_all_cpu_cores()
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=2"
