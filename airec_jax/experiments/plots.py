@@ -589,25 +589,31 @@ def make_all(results_dir: str, paper_path: Optional[str] = None) -> list:
     data = curves(records)
     paper = load_paper(paper_path)
     meta = _meta(records)
+
+    def meta_of(domain, setting=None):
+        # a figure's title counts the episodes and seeds of its own cells only
+        return _meta([r for r in records if r.get("domain") == domain
+                      and (setting is None or r.get("setting") == setting)])
     fig_dir = os.path.join(results_dir, "figures")
     domains = {k[0] for k in data}
     written = []
     peer = load_peer_points(results_dir)
     if "hotel" in domains or any(k[0] == "hotel" for k in peer):
         ecmr = load_paper(PACKAGED_ECMR_HOTEL if os.path.isfile(PACKAGED_ECMR_HOTEL) else None)
-        written.append(plot_hotel(data, ecmr, os.path.join(fig_dir, "hotel_ecmr.png"), meta,
-                                  peer))
+        written.append(plot_hotel(data, ecmr, os.path.join(fig_dir, "hotel_ecmr.png"),
+                                  meta_of("hotel"), peer))
     if "maintenance" in domains:
         written.append(plot_maintenance(
-            data, paper, os.path.join(fig_dir, "fig1_maintenance.png"), meta))
+            data, paper, os.path.join(fig_dir, "fig1_maintenance.png"),
+            meta_of("maintenance")))
     if "assembly" in domains:
         written.append(plot_assembly(
-            data, paper, os.path.join(fig_dir, "fig3_assembly.png"), meta))
+            data, paper, os.path.join(fig_dir, "fig3_assembly.png"), meta_of("assembly")))
     for domain, setting in sorted({(k[0], k[1]) for k in data}):
         if domain not in ("maintenance", "assembly"):
             written.append(plot_problem(
                 data, domain, setting,
-                os.path.join(fig_dir, figure_name(domain, setting)), meta))
+                os.path.join(fig_dir, figure_name(domain, setting)), meta_of(domain, setting)))
     table_path = os.path.join(results_dir, "table1.md")
     write_text_atomic(table_path, table1_of(records, paper, data, meta))
     written.append(table_path)

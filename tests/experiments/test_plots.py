@@ -259,3 +259,22 @@ def test_table1_best_ignores_cells_still_being_played(tmp_path):
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert cells[2] == "-18.00 \u00b1 1.00 (512)"
     assert cells[3] == "-10.00 \u00b1 1.00 (1024, 32 ep)"
+
+
+def test_each_figure_title_counts_its_own_cells(tmp_path, monkeypatch):
+    # Assembly chunks still being played (16 episodes) must not show in the title of a
+    # Maintenance figure whose cells all have 100; Table 1 counts the whole folder.
+    titles = {}
+    for name in ("plot_maintenance", "plot_assembly"):
+        real = getattr(plots, name)
+
+        def spy(data, paper, path, meta="", _real=real):
+            titles[os.path.basename(path)] = meta
+            return _real(data, paper, path, meta)
+        monkeypatch.setattr(plots, name, spy)
+    fake_cell(tmp_path, "maintenance", "medium", "pomcp", 64, -25.0)
+    fake_cell(tmp_path, "assembly", "default", "pomcp", 16384, -12.0, episodes=16)
+    plots.make_all(str(tmp_path), None)
+    assert titles == {"fig1_maintenance.png": "episodes 100, seed 0",
+                      "fig3_assembly.png": "episodes 16, seed 0"}
+    assert "episodes 16/100" in open(os.path.join(tmp_path, "table1.md")).read()
