@@ -10,6 +10,17 @@ returns, undiscounted returns and step counts (and, in schema-2 files, terminal 
 belief-empty flags and intention metrics). Prints one line per cell (IDENTICAL, or
 DIFFERENT with the number of differing episodes and the largest return difference) and
 exits with 1 if any cell differs, 2 if a file cannot be used.
+
+An audit of a whole results tree, at a price one can pay:
+
+  python3 scripts/verify_cells.py results/*/cells/*.json results/*/*/cells/*.json \
+      --one-per-commit --episodes 4
+
+``--episodes N`` replays only the first N episodes of each cell (episode i depends only
+on the seed and i, so they check alone); ``--one-per-commit`` keeps, for every code
+commit a folder's cells were made at (a merged cell's parts each name theirs), the
+cheapest cell made there (fewest simulations times episodes): a commit whose results no
+longer reproduce shows in its cheapest cell.
 """
 import argparse
 import os
@@ -41,7 +52,17 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("cells", nargs="+", help="cell JSON files written by airec sweep")
+    ap.add_argument("--episodes", type=int, default=None, metavar="N",
+                    help="replay only the first N episodes of each cell (default: all)")
+    ap.add_argument("--one-per-commit", action="store_true",
+                    help="keep the cheapest range of episodes of each folder and code commit")
+    ap.add_argument("--list", action="store_true",
+                    help="print the episode ranges that would be replayed, replay nothing")
     args = ap.parse_args()
+    if args.episodes is not None and args.episodes < 1:
+        print(f"verify_cells: --episodes must be a positive integer, got {args.episodes}",
+              file=sys.stderr)
+        sys.exit(2)
     records = []
     for path in args.cells:
         rec, problem = sweep.read_cell_file(path)
@@ -49,28 +70,83 @@ def main():
             print(f"{path}: cannot use this file: {problem}", file=sys.stderr)
             sys.exit(2)
         records.append((path, rec))
+    work = one_per_commit(records, args.episodes) if args.one_per_commit else [
+        (path, rec, 0, _count(rec, args.episodes)) for path, rec in records]
+    if args.one_per_commit:
+        print(f"{len(work)} range(s) of episodes: the cheapest of each folder and commit",
+              flush=True)
+    if args.list:
+        for path, rec, lo, n in work:
+            first = rec["cell"]["first_episode"] + lo
+            print(f"{path}: episodes {first}..{first + n - 1} ({rec['cell']['sims']} sims, "
+                  f"played at {_commit_at(rec, lo)[:7]})")
+        return
     differing = 0
-    for path, rec in records:
+    for path, rec, lo, n in work:
         cell = rec["cell"]
+        first = cell["first_episode"] + lo
         t0 = time.perf_counter()
         new = run_cell(cell["domain"], cell["setting"], cell["planner"], cell["sims"],
-                       cell["episodes"], cell["seed"], particles=cell["particles"],
-                       first_episode=cell["first_episode"], **cell["options"])
+                       first + n, cell["seed"], particles=cell["particles"],
+                       first_episode=first, **cell["options"])
         wall = time.perf_counter() - t0
         keys = [k for k in COMPARED if k in rec]
-        bad = [i for i in range(len(rec["episode_returns"]))
-               if any(_episode(new, k, i) != _episode(rec, k, i) for k in keys)]
+        bad = [i for i in range(n)
+               if any(_episode(new, k, i) != _episode(rec, k, lo + i) for k in keys)]
         if bad:
             differing += 1
-            worst = max(abs(new["episode_returns"][i] - rec["episode_returns"][i]) for i in bad)
-            verdict = (f"DIFFERENT in {len(bad)} of {len(rec['episode_returns'])} episodes "
+            worst = max(abs(new["episode_returns"][i] - rec["episode_returns"][lo + i])
+                        for i in bad)
+            verdict = (f"DIFFERENT in {len(bad)} of {n} episodes "
                        f"(largest return difference {worst:.6g})")
         else:
             verdict = "IDENTICAL"
-        print(f"{os.path.basename(path)}: {verdict}; mean {new['discounted_return_mean']:.6f} "
-              f"(committed {rec['discounted_return_mean']:.6f}, commit "
-              f"{rec.get('git_commit', '?')[:7]}); {wall:.0f} s", flush=True)
+        total = len(rec["episode_returns"])
+        if n == total:
+            means = (f"mean {new['discounted_return_mean']:.6f} (committed "
+                     f"{rec['discounted_return_mean']:.6f}, commit "
+                     f"{rec.get('git_commit', '?')[:7]})")
+        else:
+            means = (f"episodes {first}..{first + n - 1} of {total} (played at "
+                     f"{_commit_at(rec, lo)[:7]})")
+        name = path if args.one_per_commit else os.path.basename(path)
+        print(f"{name}: {verdict}; {means}; {wall:.0f} s", flush=True)
     sys.exit(1 if differing else 0)
+
+
+def _count(rec, limit):
+    n = len(rec["episode_returns"])
+    return n if limit is None else min(n, limit)
+
+
+def ranges(rec) -> list:
+    """(offset of its first episode in the cell, episodes, commit) of each part the cell
+    was merged from (one range, the cell's own commit, for a cell played at once)."""
+    base = int(rec["cell"]["first_episode"])
+    parts = rec.get("parts") or []
+    if not parts:
+        return [(0, len(rec["episode_returns"]), rec.get("git_commit", "?"))]
+    return [(int(p["first_episode"]) - base, int(p["episodes"]),
+             p.get("git_commit") or rec.get("git_commit", "?")) for p in parts]
+
+
+def _commit_at(rec, lo) -> str:
+    return next((c for o, n, c in ranges(rec) if o <= lo < o + n), "?")
+
+
+def one_per_commit(records, limit=None) -> list:
+    """For each (folder, code commit) the cheapest range of episodes played there
+    (simulations x episodes, then the file name): (path, rec, offset, count) each."""
+    best = {}
+    for path, rec in records:
+        folder = os.path.dirname(os.path.abspath(path))
+        for lo, n, commit in ranges(rec):
+            n = n if limit is None else min(n, limit)
+            item = (int(rec["cell"]["sims"]) * n, path, rec, lo, n)
+            k = (folder, commit)
+            if k not in best or item[:2] < best[k][:2]:
+                best[k] = item
+    return [item[1:] for item in sorted(best.values(), key=lambda it: (it[1], it[3]))]
 
 
 if __name__ == "__main__":

@@ -399,6 +399,30 @@ def test_verify_cells_script_reproduces_and_flags_changes(killed_and_resumed, tm
     assert res.returncode == 1 and len(lines) == 2, res.stdout + res.stderr
     assert lines[0].startswith("tiger-default-pomcp-8.json: IDENTICAL"), lines[0]
     assert lines[1].startswith("bad.json: DIFFERENT in 1 of 8 episodes"), lines[1]
+    # Only the first N episodes (--episodes): a change past them is not seen.
+    res = subprocess.run(script + [str(bad), "--episodes", "1"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 1 and "DIFFERENT in 1 of 1 episodes" in res.stdout, res.stdout
+    rec["episode_steps"][0] -= 1
+    rec["episode_steps"][5] += 1
+    rec.update(cell_statistics(rec))
+    bad.write_text(json.dumps(rec))
+    res = subprocess.run(script + [str(bad), "--episodes", "2"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.startswith("bad.json: IDENTICAL; episodes 0..1 of 8"), res.stdout
+    # --one-per-commit: of two cells of one folder and commit, the cheaper (then the first
+    # by name) is kept; --list replays nothing.
+    good = tmp_path / "a.json"
+    good.write_text(open(path).read())
+    res = subprocess.run(script + [str(bad), str(good), path, "--one-per-commit",
+                                   "--episodes", "3", "--list"],
+                         capture_output=True, text=True, timeout=300)
+    listed = res.stdout.splitlines()
+    assert res.returncode == 0 and len(listed) == 3, res.stdout + res.stderr
+    at = f"(8 sims, played at {rec['git_commit'][:7]})"
+    assert sorted(listed[1:]) == sorted([f"{good}: episodes 0..2 {at}",
+                                         f"{path}: episodes 0..2 {at}"]), listed
     broken = tmp_path / "broken.json"
     broken.write_text("{")
     err = subprocess.run(script + [path, str(broken)], capture_output=True, text=True,
