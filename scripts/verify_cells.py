@@ -19,8 +19,8 @@ An audit of a whole results tree, at a price one can pay:
 ``--episodes N`` replays only the first N episodes of each cell (episode i depends only
 on the seed and i, so they check alone); ``--one-per-commit`` keeps, for every code
 commit a folder's cells were made at (a merged cell's parts each name theirs), the
-cheapest cell made there (fewest simulations times episodes): a commit whose results no
-longer reproduce shows in its cheapest cell.
+cheapest range of episodes played there (by the cell's recorded seconds per episode): a
+commit whose results no longer reproduce shows in its cheapest range.
 """
 import argparse
 import os
@@ -35,6 +35,7 @@ use_all_cpu_cores()
 
 from airec_jax.experiments import sweep  # noqa: E402
 from airec_jax.play.runner import run_cell  # noqa: E402
+from airec_jax.experiments.sweep_cells import seconds_per_episode  # noqa: E402
 
 # Per-episode results compared (those the file keeps: schema-1 files have the first
 # three; schema 2 adds the terminal and belief-empty flags and the intention metrics).
@@ -135,14 +136,16 @@ def _commit_at(rec, lo) -> str:
 
 
 def one_per_commit(records, limit=None) -> list:
-    """For each (folder, code commit) the cheapest range of episodes played there
-    (simulations x episodes, then the file name): (path, rec, offset, count) each."""
+    """For each (folder, code commit) the cheapest range of episodes played there (by the
+    cell's recorded seconds per episode times the episodes, else simulations times
+    episodes; then the file name): (path, rec, offset, count) each."""
     best = {}
     for path, rec in records:
         folder = os.path.dirname(os.path.abspath(path))
+        per = seconds_per_episode(rec) or 1e-6 * int(rec["cell"]["sims"])
         for lo, n, commit in ranges(rec):
             n = n if limit is None else min(n, limit)
-            item = (int(rec["cell"]["sims"]) * n, path, rec, lo, n)
+            item = (per * n, path, rec, lo, n)
             k = (folder, commit)
             if k not in best or item[:2] < best[k][:2]:
                 best[k] = item
