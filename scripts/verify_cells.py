@@ -88,7 +88,7 @@ def main():
         first = cell["first_episode"] + lo
         t0 = time.perf_counter()
         new = run_cell(cell["domain"], cell["setting"], cell["planner"], cell["sims"],
-                       first + n, cell["seed"], particles=cell["particles"],
+                       n, cell["seed"], particles=cell["particles"],       # n episodes
                        first_episode=first, **cell["options"])
         wall = time.perf_counter() - t0
         keys = [k for k in COMPARED if k in rec]

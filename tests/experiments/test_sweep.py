@@ -423,6 +423,19 @@ def test_verify_cells_script_reproduces_and_flags_changes(killed_and_resumed, tm
     at = f"(8 sims, played at {rec['git_commit'][:7]})"
     assert sorted(listed[1:]) == sorted([f"{good}: episodes 0..2 {at}",
                                          f"{path}: episodes 0..2 {at}"]), listed
+    # A merged cell whose two parts name two commits: one range of each is replayed, at
+    # its own offset (episode 5 is wrong, so the second range differs).
+    rec["parts"] = [dict(first_episode=0, episodes=4, git_commit="aaaaaaa1"),
+                    dict(first_episode=4, episodes=4, git_commit="bbbbbbb2")]
+    bad.write_text(json.dumps(rec))
+    res = subprocess.run(script + [str(bad), "--one-per-commit", "--episodes", "2"],
+                         capture_output=True, text=True, timeout=300)
+    out = res.stdout.splitlines()
+    assert res.returncode == 1 and len(out) == 3, res.stdout + res.stderr
+    assert out[1] == f"{bad}: IDENTICAL; " + out[1].split("; ", 1)[1]
+    assert "episodes 0..1 of 8 (played at aaaaaaa)" in out[1], out[1]
+    assert out[2].startswith(f"{bad}: DIFFERENT in 1 of 2 episodes"), out[2]
+    assert "episodes 4..5 of 8 (played at bbbbbbb)" in out[2], out[2]
     broken = tmp_path / "broken.json"
     broken.write_text("{")
     err = subprocess.run(script + [path, str(broken)], capture_output=True, text=True,
