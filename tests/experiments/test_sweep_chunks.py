@@ -251,6 +251,11 @@ def test_budgets_of_one_bucket_play_chunks_of_one_shape(monkeypatch):
     monkeypatch.setenv("AIREC_CAPACITY_FACTOR", "8")
     assert [k(s) for s in (4096, 8192, 16384)] == [256] * 3        # bucket 16384
     assert [k(s) for s in (32768, 65536, 131072)] == [32] * 3       # bucket 131072
+    # ... so their first batches (one chunk of each of three settings) share one executable
+    from airec_jax.play.runner import executable_key
+    keys = {executable_key("maintenance", "medium", planner, s, 3 * k(s))
+            for s in (4096, 8192, 16384) for planner in ("pgs", "rage")}
+    assert len(keys) == 1
     # a bucket whose tree would not fit the key space runs at its exact budget
     from airec_jax.search import capacity
     dom = registry.get("maintenance", "medium").domain
