@@ -35,7 +35,7 @@ use_all_cpu_cores()
 
 from airec_jax.experiments import sweep  # noqa: E402
 from airec_jax.play.runner import run_cell  # noqa: E402
-from airec_jax.experiments.sweep_cells import seconds_per_episode  # noqa: E402
+from airec_jax.experiments.sweep_cells import parts_of, seconds_per_episode  # noqa: E402
 
 # Per-episode results compared (those the file keeps: schema-1 files have the first
 # three; schema 2 adds the terminal and belief-empty flags and the intention metrics).
@@ -123,12 +123,9 @@ def _count(rec, limit):
 def ranges(rec) -> list:
     """(offset of its first episode in the cell, episodes, commit) of each part the cell
     was merged from (one range, the cell's own commit, for a cell played at once)."""
-    base = int(rec["cell"]["first_episode"])
-    parts = rec.get("parts") or []
-    if not parts:
-        return [(0, len(rec["episode_returns"]), rec.get("git_commit", "?"))]
-    return [(int(p["first_episode"]) - base, int(p["episodes"]),
-             p.get("git_commit") or rec.get("git_commit", "?")) for p in parts]
+    # Part offsets count from the record's first episode (merged records start at 0).
+    return [(int(p["first_episode"]), int(p["episodes"]),
+             p.get("git_commit") or rec.get("git_commit", "?")) for p in parts_of(rec)]
 
 
 def _commit_at(rec, lo) -> str:

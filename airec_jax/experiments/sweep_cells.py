@@ -323,7 +323,7 @@ def merge_parts(rec: dict, summary: dict) -> dict:
     cpu = (rec.get("cpu_seconds"), summary.get("cpu_seconds"))
     merged["cpu_seconds"] = float(cpu[0]) + float(cpu[1]) \
         if all(_is_number(c) for c in cpu) else None
-    parts = (rec.get("parts") or [_part_info(rec, 0)]) + [_part_info(summary, n)]
+    parts = parts_of(rec) + [_part_info(summary, n)]
     merged["parts"] = parts
     # The rate of what ran, as a fresh record gives it: a batched part's rate is its
     # batch's (runner's sims_per_second), so sum the parts' batch simulations.
@@ -334,6 +334,12 @@ def merge_parts(rec: dict, summary: dict) -> dict:
     merged["sims_per_second"] = total_sims / merged["wall_seconds"] \
         if merged["wall_seconds"] > 0 else float("nan")
     return merged
+
+
+def parts_of(rec: dict) -> list:
+    """The parts a cell record was merged from (first_episode, episodes, seconds, batch,
+    commit, device each); a record played at once is its own one part."""
+    return rec.get("parts") or [_part_info(rec, 0)]
 
 
 def _part_info(r: dict, first: int) -> dict:
@@ -357,7 +363,7 @@ def _batch_sims(r: dict) -> Optional[float]:
 def seconds_per_episode(rec: dict) -> Optional[float]:
     """Measured run seconds per episode of a record (its parts: a batch's seconds
     shared over the batch's episodes); None when nothing was measured."""
-    parts = rec.get("parts") or [_part_info(rec, 0)]
+    parts = parts_of(rec)
     wall = eps = 0.0
     for p in parts:
         w, e = p.get("wall_seconds"), p.get("episodes")

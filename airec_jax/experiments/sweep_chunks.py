@@ -139,19 +139,22 @@ def _bucket_scale(cell: Cell) -> float:
     cost what the bucket's top budget costs, so every budget of one bucket gets the same K
     and plays on one executable."""
     from airec_jax.search import capacity
-    if not isinstance(cell.sims, int) or cell.sims <= 0:
-        return 1.0
-    try:
-        from airec_jax.model import registry
-        dom = registry.get(cell.domain, cell.setting).domain
-    except Exception:  # noqa: BLE001 - an unknown domain fails where the cell runs
+    dom = _domain(cell)
+    if dom is None or not isinstance(cell.sims, int) or cell.sims <= 0:
         return 1.0
     return capacity.sims_capacity(dom, cell.sims) / cell.sims
 
 
 def _max_steps(cell: Cell) -> int:
+    dom = _domain(cell)
+    return 100 if dom is None else int(dom.max_steps)      # None: only a guess
+
+
+def _domain(cell: Cell):
+    """The cell's domain instance, None if it cannot be resolved here (an unknown domain
+    fails where the cell runs; these are estimates)."""
     try:
         from airec_jax.model import registry
-        return int(registry.get(cell.domain, cell.setting).domain.max_steps)
-    except Exception:  # noqa: BLE001 - only a guess
-        return 100
+        return registry.get(cell.domain, cell.setting).domain
+    except Exception:  # noqa: BLE001 - only estimates depend on it
+        return None

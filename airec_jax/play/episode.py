@@ -139,7 +139,8 @@ def choose_action(domain, cfg, knobs, belief, feature_on, key, out, params):
     legal = domain.legal_actions(belief[0], params)
     if cfg.use_ire:
         keep = relevance.final_action_mask(domain, feature_on)
-        legal = legal & (keep | ~switches.ire_on(knobs))
+        # (logical_not: ire_on is a Python True off the shared executable, and ~True is -2)
+        legal = legal & (keep | jnp.logical_not(switches.ire_on(knobs)))
     return final_action(domain, key, out.tree, legal)
 
 

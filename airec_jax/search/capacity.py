@@ -34,6 +34,8 @@ from __future__ import annotations
 import dataclasses
 import os
 
+from airec_jax.search import switches
+
 BASE, DEFAULT_FACTOR = 32, 2
 FACTOR_ENV = "AIREC_CAPACITY_FACTOR"
 KEY_SPACE = 2 ** 31           # child keys (node * A + a) * O + z are int32
@@ -68,7 +70,6 @@ def exec_config(domain, cfg):
     capacities of its bucket (the exact capacity, no sharing, where the bucket's tree
     would not fit the hash key space, :func:`max_simulations`), and PGS mapped onto
     RAGE's program (:func:`airec_jax.search.switches.shared_config`)."""
-    from airec_jax.search import switches
     return dataclasses.replace(switches.shared_config(cfg),
                                num_simulations=sims_capacity(domain, cfg.num_simulations),
                                num_particles=bucket(cfg.particles))
@@ -86,8 +87,6 @@ def shared(domain, cfg, knobs):
     :func:`exec_config` and ``knobs`` with the budget (N, P) and the planner's traced
     switches (:mod:`airec_jax.search.switches`: PGS and RAGE share one program) added."""
     import jax.numpy as jnp
-
-    from airec_jax.search import switches
     return exec_config(domain, cfg), dict(knobs, **{SIMS: jnp.int32(cfg.num_simulations),
                                                     PARTICLES: jnp.int32(cfg.particles)},
                                           **switches.knobs(cfg))
