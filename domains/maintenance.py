@@ -91,17 +91,23 @@ def tick_table():
     :meth:`Maintenance._tick_rules` on compact state c: the new head bits, req + 1 at bit
     10 (the tool the new activity requires, -1 none) and the terminal flag at bit 12.
     Built once, by running the rules themselves on every input, outside any trace
-    (indices with an invalid act, 5..7, are never read)."""
-    with jax.ensure_compile_time_eval():
-        i = jnp.arange(1 << (TICK_INDEX_BITS + 3), dtype=jnp.int32)
-        c, bits = jnp.right_shift(i, 3), i & 7
-        f = jax.vmap(expand, in_axes=(0, None))(c, jnp.zeros((NUM_TOOLS,), jnp.int32))
-        coins = (bits & 1 > 0, bits & 2 > 0, bits & 4 > 0)
-        g, complete, req = jax.vmap(Maintenance._tick_rules)(coins, f)
-        code = (req + 1) << HEAD_BITS | complete.astype(jnp.int32) << (HEAD_BITS + 2)
-        for name, shift, _ in _HEAD:
-            code = code | jnp.left_shift(g[name], shift)
-        return np.asarray(code, np.int32)
+    (indices with an invalid act, 5..7, are never read). One compiled program, run
+    outside the trace that asks for the table (an executable called with no traced
+    arguments runs at once): built op by op under ``ensure_compile_time_eval`` it
+    compiled some 35 eager kernels, about a second of every cold process."""
+    return np.asarray(jax.jit(_tick_codes).lower().compile()(), np.int32)
+
+
+def _tick_codes():
+    i = jnp.arange(1 << (TICK_INDEX_BITS + 3), dtype=jnp.int32)
+    c, bits = jnp.right_shift(i, 3), i & 7
+    f = jax.vmap(expand, in_axes=(0, None))(c, jnp.zeros((NUM_TOOLS,), jnp.int32))
+    coins = (bits & 1 > 0, bits & 2 > 0, bits & 4 > 0)
+    g, complete, req = jax.vmap(Maintenance._tick_rules)(coins, f)
+    code = (req + 1) << HEAD_BITS | complete.astype(jnp.int32) << (HEAD_BITS + 2)
+    for name, shift, _ in _HEAD:
+        code = code | jnp.left_shift(g[name], shift)
+    return code
 
 
 def compact_tick(c, coins, penalise):

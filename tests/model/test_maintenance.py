@@ -1,5 +1,7 @@
 """Maintenance semantics against docs/models.md#maintenance (rewards, noise, terminal rule,
 worker)."""
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -278,3 +280,30 @@ def test_step_equals_rules_step(e):
     ref = jax.jit(jax.vmap(lambda u, s, a: rules_step(u, s, a, p)))(u, s, a)
     for x, y in zip(ours, ref):
         assert np.array_equal(np.asarray(x), np.asarray(y))
+
+
+_COUNT_TABLE_COMPILES = """
+import jax, jax.monitoring, jax.numpy as jnp
+import domains.maintenance as M
+compiles = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, secs, **kw: compiles.append(event)
+    if event == "/jax/core/compile/backend_compile_duration" else None)
+first = jax.jit(lambda x: x + jnp.asarray(M.tick_table())[x])(3)
+assert int(first) == 3 + int(M.tick_table()[3])
+print(len(compiles))
+"""
+
+
+def test_tick_table_builds_with_one_compile_inside_a_trace():
+    """The table is asked for while a planner program is traced; it is built by one
+    compiled program run outside that trace, not op by op (about 35 eager kernels, a
+    second of every cold process). A fresh interpreter, so that no earlier test's
+    kernels are in JAX's memory. Its entries are checked against the rules above."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", _COUNT_TABLE_COMPILES], cwd=root,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) == 2, out.stdout   # the table's program, the jit
