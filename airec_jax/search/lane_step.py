@@ -83,7 +83,7 @@ def _children(eng, ts, lanes, running, n, a, z, term):
         # One insertion per tree and iteration: the first wanting lane; lanes that
         # reached the same key share its node, the others roll out.
         wb = want.reshape(B, W)
-        first = jnp.argmax(wb, axis=1)
+        first = tree_lib.first_max(wb, axis=1)
         win = want & (jnp.arange(eng.LW) % W == first[tid])
         same = want & ~win & (ekey == ekey[tid * W + first[tid]]) & wb.any(1)[tid]
     else:

@@ -126,7 +126,22 @@ def random_choice(key, candidates):
     the uniforms ``jax.random.uniform(key, (A,))`` (the same draws as the uniform
     rollout policy's, so one call can serve both)."""
     u = jax.random.uniform(key, candidates.shape)
-    return jnp.argmax(jnp.where(candidates, u, -1.0)).astype(jnp.int32)
+    return first_max(jnp.where(candidates, u, -1.0))
+
+
+def first_max(v, axis: int = -1):
+    """``jnp.argmax(v, axis)`` (the first index of the maximum) for NaN-free ``v``, as
+    two plain reductions: the maximum, then the smallest index that holds it. The same
+    index bit for bit, and on a CPU 3-4x cheaper inside the lane loop than argmax's
+    variadic (value, index) reduction (8 lanes, the uniform draw included: 152 -> 48 ns
+    per lane at 7 actions, 321 -> 80 ns at 16; ``scripts/rng_microbench.py``,
+    ``results/bench/rng_microbench_first_max.txt``). int32."""
+    n = v.shape[axis]
+    top = jnp.max(v, axis=axis, keepdims=True)
+    shape = [1] * v.ndim
+    shape[axis] = n
+    index = jnp.arange(n, dtype=jnp.int32).reshape(shape)
+    return jnp.min(jnp.where(v == top, index, n), axis=axis)
 
 
 def ucb_action(key, tree: Tree, node, legal, exploration):

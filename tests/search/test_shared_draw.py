@@ -59,3 +59,24 @@ def test_ties_are_the_maximal_legal_scores():
     assert ties.tolist() == [False, True, True, False, False, False, False]   # Q = 2 twice
     picks = {int(tree_lib.random_choice(jax.random.key(i), ties)) for i in range(64)}
     assert picks == {1, 2}                                    # both ties, uniformly drawn
+
+
+def test_first_max_is_argmax_bit_for_bit():
+    """tree.first_max replaces jnp.argmax in the lane loop (random_choice, the W > 1
+    insertion winner): the same index on NaN-free input, ties to the first, bool rows
+    with no True at index 0, along any axis, float and bool alike."""
+    rng = np.random.default_rng(0)
+    floats = rng.integers(0, 4, (64, 9)).astype(np.float32)      # many exact ties
+    floats[3] = -1.0                                              # a row of one value
+    bools = rng.random((64, 16)) < 0.2
+    bools[5] = False                                              # no candidate at all
+    for v in (floats, bools, floats.T, bools.T):
+        for axis in (0, 1, -1):
+            got = np.asarray(jax.jit(lambda x: tree_lib.first_max(x, axis=axis))(v))
+            np.testing.assert_array_equal(got, np.argmax(v, axis=axis))
+            assert got.dtype == np.int32
+    u = jax.random.uniform(jax.random.key(1), (256, 16))
+    cand = jax.random.bernoulli(jax.random.key(2), 0.5, (256, 16))
+    old = jax.vmap(lambda r, c: jnp.argmax(jnp.where(c, r, -1.0)))(u, cand)
+    new = jax.vmap(lambda r, c: tree_lib.first_max(jnp.where(c, r, -1.0)))(u, cand)
+    np.testing.assert_array_equal(np.asarray(new), np.asarray(old))
