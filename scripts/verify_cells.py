@@ -9,7 +9,12 @@ lanes) must reproduce every committed cell bit for bit: same per-episode discoun
 returns, undiscounted returns and step counts (and, in schema-2 files, terminal and
 belief-empty flags and intention metrics). Prints one line per cell (IDENTICAL, or
 DIFFERENT with the number of differing episodes and the largest return difference) and
-exits with 1 if any cell differs, 2 if a file cannot be used.
+exits with 1 if any cell differs, 2 if a file cannot be used or replayed.
+
+With ``parallel_sims`` > 1 a cell's episodes depend on the rollout burst, which a cell
+may leave to its domain's default: such a cell replays with the burst its record says it
+was played with (``rollout_burst``), and a record that predates that field cannot be
+replayed (exit 2) rather than being called DIFFERENT.
 
 An audit of a whole results tree, at a price one can pay:
 
@@ -82,14 +87,21 @@ def main():
             print(f"{path}: episodes {first}..{first + n - 1} ({rec['cell']['sims']} sims, "
                   f"played at {_commit_at(rec, lo)[:7]})")
         return
-    differing = 0
+    differing = unusable = 0
     for path, rec, lo, n in work:
         cell = rec["cell"]
         first = cell["first_episode"] + lo
+        options = replay_options(rec)
+        if options is None:
+            unusable += 1
+            print(f"{path}: cannot replay: parallel_sims {cell['options']['parallel_sims']}"
+                  " makes the episodes depend on the rollout burst, and this record "
+                  "predates recording it (rollout_burst); rerun the cell", flush=True)
+            continue
         t0 = time.perf_counter()
         new = run_cell(cell["domain"], cell["setting"], cell["planner"], cell["sims"],
                        n, cell["seed"], particles=cell["particles"],       # n episodes
-                       first_episode=first, **cell["options"])
+                       first_episode=first, **options)
         wall = time.perf_counter() - t0
         keys = [k for k in COMPARED if k in rec]
         bad = [i for i in range(n)
@@ -112,7 +124,19 @@ def main():
                      f"{_commit_at(rec, lo)[:7]})")
         name = path if args.one_per_commit else os.path.basename(path)
         print(f"{name}: {verdict}; {means}; {wall:.0f} s", flush=True)
-    sys.exit(1 if differing else 0)
+    sys.exit(1 if differing else 2 if unusable else 0)
+
+
+def replay_options(rec):
+    """The options to replay ``rec`` with: its cell's, plus the rollout burst it was
+    played with where its episodes depend on the burst (``parallel_sims`` > 1; the
+    domain's default may have changed since). None: such a record without its burst."""
+    options = dict(rec["cell"]["options"])
+    if int(options.get("parallel_sims") or 1) > 1 and options.get("rollout_burst") is None:
+        if rec.get("rollout_burst") is None:
+            return None
+        options["rollout_burst"] = rec["rollout_burst"]
+    return options
 
 
 def _count(rec, limit):

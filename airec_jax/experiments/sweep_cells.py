@@ -232,14 +232,38 @@ def validate_record(rec: dict) -> Optional[str]:
 
 def cell_differences(rec: dict, cell: Cell) -> dict:
     """{field: (finished value, requested value)} where a finished record's identity
-    differs from ``cell``'s (empty: the same cell)."""
+    differs from ``cell``'s (empty: the same cell). With several simulations of a tree
+    at once (``parallel_sims`` > 1) the rollout burst is part of the search, so the burst
+    the record was played with must be the one this code would use (see
+    :func:`schedule_burst`)."""
     have = rec.get("cell") if isinstance(rec.get("cell"), dict) else {}
     want = cell.identity()
     diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
     diff.update({k: (have[k], None) for k in have if k not in want})
     if not diff and rec.get("cell_hash") != cell.hash:
         diff["cell_hash"] = (rec.get("cell_hash"), cell.hash)
+    burst = schedule_burst(cell)
+    if not diff and burst is not None and rec.get("rollout_burst") != burst:
+        diff["rollout_burst"] = (rec.get("rollout_burst"), burst)
     return diff
+
+
+def schedule_burst(cell: Cell) -> Optional[int]:
+    """The rollout burst ``cell`` plays with where its episodes depend on it (None with
+    one simulation per tree at a time, where any burst gives the same episodes): with
+    ``parallel_sims`` > 1 the burst decides which simulations share a tree's statistics.
+    A cell that does not set ``rollout_burst`` gets its domain's default, which a later
+    version may change (Assembly's went from 1 to 4), so a record of such a cell is
+    the same cell only if it was played with the same burst."""
+    opts = dict(cell.options)
+    if int(opts.get("parallel_sims") or 1) <= 1:
+        return None
+    if opts.get("rollout_burst") is not None:
+        return int(opts["rollout_burst"])
+    from airec_jax.model import registry
+    from airec_jax.options import OPTIONS
+    dom = registry.get(cell.domain, cell.setting).domain
+    return int(getattr(dom, OPTIONS["rollout_burst"].domain_default))
 
 
 def _extendable(rec: dict, diff: dict) -> bool:

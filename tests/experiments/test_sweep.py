@@ -528,3 +528,41 @@ def test_compile_only_compiles_one_executable_per_bucket_and_plays_nothing(tmp_p
     assert lines[-1].startswith("1 executable(s) for 3 cell(s)"), res.stdout
     assert sum("shares the executable of" in line for line in lines) == 2, res.stdout
     assert cell_files(out) == {}
+
+
+def test_a_parallel_sims_cell_is_the_same_cell_only_at_the_burst_it_was_played_with():
+    """With parallel_sims > 1 the rollout burst changes the episodes, so a record of a
+    cell that leaves the burst to its domain's default is reused or extended only if it
+    was played with the burst this code uses (Assembly's default went from 1 to 4 and
+    left a committed W = 16 cell that no longer replayed); with W = 1 the burst is free.
+    verify_cells replays such records with their recorded burst, and refuses one that
+    predates recording it instead of calling it DIFFERENT."""
+    import importlib.util
+    from airec_jax.experiments.sweep_cells import cell_differences, schedule_burst
+    w16 = sweep.Cell("assembly", "default", "pomcp", 64, 4, options=(("parallel_sims", 16),))
+    w1 = sweep.Cell("assembly", "default", "pomcp", 64, 4)
+    pinned = sweep.Cell("assembly", "default", "pomcp", 64, 4,
+                        options=(("parallel_sims", 16), ("rollout_burst", 2)))
+    assert (schedule_burst(w16), schedule_burst(w1), schedule_burst(pinned)) == (4, None, 2)
+    assert schedule_burst(sweep.Cell("maintenance", "medium", "pomcp", 64, 4,
+                                     options=(("parallel_sims", 8),))) == 1
+
+    def record(cell, burst):
+        rec = {"cell": cell.identity(), "cell_hash": cell.hash}
+        return rec if burst is None else dict(rec, rollout_burst=burst)
+
+    assert cell_differences(record(w16, 4), w16) == {}
+    assert cell_differences(record(w16, 1), w16) == {"rollout_burst": (1, 4)}
+    assert cell_differences(record(w16, None), w16) == {"rollout_burst": (None, 4)}
+    assert cell_differences(record(w1, None), w1) == {}           # W = 1: any burst
+    assert cell_differences(record(w1, 1), w1) == {}
+    assert cell_differences(record(pinned, 2), pinned) == {}
+
+    spec = importlib.util.spec_from_file_location(
+        "verify_cells", os.path.join(REPO, "scripts", "verify_cells.py"))
+    vc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(vc)
+    assert vc.replay_options(record(w16, 1)) == {"parallel_sims": 16, "rollout_burst": 1}
+    assert vc.replay_options(record(w16, None)) is None
+    assert vc.replay_options(record(pinned, 4)) == {"parallel_sims": 16, "rollout_burst": 2}
+    assert vc.replay_options(record(w1, None)) == {}
