@@ -249,7 +249,11 @@ class Hotel(Domain):
         draws = parts[drawn_type][randint_from(u[3:3 + PART_DRAWS], 4)]   # [PART_DRAWS]
         free = ~asm[draws]
         found = jnp.any(free)
-        first = draws[jnp.argmax(free)]
+        # The first free draw (none free: index 0), as jnp.argmax(free) gives it, but as a
+        # min over indices: XLA's CPU backend runs argmax's (value, index) reduce as a
+        # scalar loop, a plain min vectorises.
+        first = draws[jnp.min(jnp.where(free, jnp.arange(PART_DRAWS), PART_DRAWS))
+                      % PART_DRAWS]
         from_none_act = jnp.where(removes, REMOVE,
                                   jnp.where(~idles & found, ASSEMBLE, NONE))
         from_none_obj = jnp.where(removes, 1 + wrong_part,
