@@ -37,8 +37,16 @@ def test_rng_microbench_runs_and_checks_its_input():
     bad = subprocess.run([sys.executable, script, "--lanes", "0"], capture_output=True,
                          text=True, timeout=300)
     assert bad.returncode == 2 and "must be positive integers" in bad.stderr, bad.stderr
-    ok = subprocess.run([sys.executable, script, "--lanes", "2", "--iterations", "50"],
-                        capture_output=True, text=True, timeout=300)
-    assert ok.returncode == 0, ok.stderr
-    rows = [line.split() for line in ok.stdout.splitlines()[1:]]
-    assert len(rows) == 4 and all(float(r[-1]) >= 0 for r in rows), ok.stdout
+    bad = subprocess.run([sys.executable, script, "--rng", "philox"], capture_output=True,
+                         text=True, timeout=300)
+    assert bad.returncode == 2 and "--rng" in bad.stderr and "threefry13" in bad.stderr
+    for rng in ("threefry", "jax"):
+        ok = subprocess.run([sys.executable, script, "--lanes", "2", "--iterations", "50",
+                             "--rng", rng], capture_output=True, text=True, timeout=300)
+        assert ok.returncode == 0, ok.stderr
+        assert f"keys: {rng}" in ok.stdout.splitlines()[0], ok.stdout
+        rows = [line.split() for line in ok.stdout.splitlines()[1:]]
+        names = [" ".join(r[:-1]) for r in rows]
+        assert names == ["fold_in", "fold_in + split", "fold_in + uniform(7) + argmax",
+                         "fold_in + uniform(7) + first_max", "7 bare threefry blocks"], names
+        assert all(float(r[-1]) >= 0 for r in rows), ok.stdout
