@@ -95,6 +95,9 @@ def tick_table():
     outside the trace that asks for the table (an executable called with no traced
     arguments runs at once): built op by op under ``ensure_compile_time_eval`` it
     compiled some 35 eager kernels, about a second of every cold process."""
+    if jax.config.jax_disable_jit:       # no ahead-of-time path then; op by op, as jit is off
+        with jax.ensure_compile_time_eval():
+            return np.asarray(_tick_codes(), np.int32)
     return np.asarray(jax.jit(_tick_codes).lower().compile()(), np.int32)
 
 

@@ -242,8 +242,8 @@ def cell_differences(rec: dict, cell: Cell) -> dict:
     diff.update({k: (have[k], None) for k in have if k not in want})
     if not diff and rec.get("cell_hash") != cell.hash:
         diff["cell_hash"] = (rec.get("cell_hash"), cell.hash)
-    burst = schedule_burst(cell)
-    if not diff and burst is not None and rec.get("rollout_burst") != burst:
+    burst = schedule_burst(cell)          # also when only the episodes differ: no extend
+    if burst is not None and rec.get("rollout_burst") != burst:
         diff["rollout_burst"] = (rec.get("rollout_burst"), burst)
     return diff
 

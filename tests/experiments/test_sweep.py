@@ -557,6 +557,10 @@ def test_a_parallel_sims_cell_is_the_same_cell_only_at_the_burst_it_was_played_w
     assert cell_differences(record(w1, None), w1) == {}           # W = 1: any burst
     assert cell_differences(record(w1, 1), w1) == {}
     assert cell_differences(record(pinned, 2), pinned) == {}
+    more = sweep.Cell("assembly", "default", "pomcp", 64, 8, options=(("parallel_sims", 16),))
+    assert cell_differences(record(w16, 4), more) == {"episodes": (4, 8)}   # extendable
+    assert cell_differences(record(w16, 1), more) == {"episodes": (4, 8),   # not: differs
+                                                      "rollout_burst": (1, 4)}
 
     spec = importlib.util.spec_from_file_location(
         "verify_cells", os.path.join(REPO, "scripts", "verify_cells.py"))

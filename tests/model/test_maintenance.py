@@ -299,7 +299,8 @@ def test_tick_table_builds_with_one_compile_inside_a_trace():
     """The table is asked for while a planner program is traced; it is built by one
     compiled program run outside that trace, not op by op (about 35 eager kernels, a
     second of every cold process). A fresh interpreter, so that no earlier test's
-    kernels are in JAX's memory. Its entries are checked against the rules above."""
+    kernels are in JAX's memory. (Its entries against the rules: test_table_tick_equals_rules
+    and test_step_equals_rules_step.) Under jax.disable_jit it is built op by op, as before."""
     import subprocess
     import sys
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -307,3 +308,8 @@ def test_tick_table_builds_with_one_compile_inside_a_trace():
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert int(out.stdout.split()[-1]) == 2, out.stdout   # the table's program, the jit
+    M.tick_table.cache_clear()
+    with jax.disable_jit():
+        plain = M.tick_table()
+    M.tick_table.cache_clear()
+    np.testing.assert_array_equal(plain, M.tick_table())
