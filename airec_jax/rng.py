@@ -122,6 +122,16 @@ def impl(rng: str):
     return _impl(ROUNDS[rng], rng, {"threefry": "tf20", "threefry13": "tf13"}[rng])
 
 
+def split2(key):
+    """``jax.random.split(key)`` as two fold-ins, ``(fold_in(key, 0), fold_in(key, 1))``:
+    bit for bit the same two keys under both generators (child i of a split is the block
+    of the counter (0, i), and so is a fold-in of i), without the split's stacking of
+    the children and unstacking of the result, which inside the lane loop cost more
+    than the blocks themselves. For a planner's typed keys (:func:`wrap`)."""
+    import jax
+    return jax.random.fold_in(key, 0), jax.random.fold_in(key, 1)
+
+
 def check(rng: str) -> str:
     """``rng``, or the option table's ConfigError (a ValueError) naming the choices."""
     OPTIONS["rng"].check(rng)

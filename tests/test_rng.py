@@ -135,3 +135,18 @@ def test_a_bad_rng_option_names_it_and_its_choices():
         PlannerConfig(rng="philox")
     assert "rng" in str(e.value) and "threefry13" in str(e.value)
     assert PlannerConfig().rng == "threefry"
+
+
+def test_split2_is_split_bit_for_bit():
+    """rng.split2 (two fold-ins) gives jax.random.split's two keys under both planner
+    generators (the keys every planner program draws from), under vmap."""
+    import jax
+    import numpy as np
+    from airec_jax import rng
+    raw = jax.random.split(jax.random.PRNGKey(7), 64)
+    for gen in ("threefry", "threefry13"):
+        keys = jax.vmap(lambda r: rng.wrap(gen, r))(raw)
+        a, b = jax.vmap(rng.split2)(keys)
+        want = jax.vmap(jax.random.split)(keys)
+        np.testing.assert_array_equal(jax.random.key_data(a), jax.random.key_data(want[:, 0]))
+        np.testing.assert_array_equal(jax.random.key_data(b), jax.random.key_data(want[:, 1]))

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from airec_jax import rng
 from airec_jax.search import tree as tree_lib
 
 
@@ -50,7 +51,7 @@ def pgs_scores(domain, key, state, params):
 
 def pgs_rollout_action(domain, key, state, params):
     """PGS rollout policy: uniform among the PGS candidates with maximal look-ahead score."""
-    k_look, k_tie = jax.random.split(key)
+    k_look, k_tie = rng.split2(key)
     cand = domain.pgs_candidates(state, params) & domain.legal_actions(state, params)
     return tree_lib.argmax_random_ties(k_tie, pgs_scores(domain, k_look, state, params), cand)
 

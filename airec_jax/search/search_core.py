@@ -12,6 +12,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from airec_jax import rng
 from airec_jax.search import capacity, phases, relevance, switches, tree as tree_lib
 from airec_jax.search.tree import EMPTY, ROOT
 
@@ -99,12 +100,12 @@ def step_keys(sim_key, depth):
     """(action key, environment key) of a simulation's step at ``depth``. Every search
     (the sequential reference and the lane engine, tree steps and rollouts) draws its
     keys here, which is what makes them bit-identical."""
-    return jax.random.split(jax.random.fold_in(sim_key, depth))
+    return rng.split2(jax.random.fold_in(sim_key, depth))
 
 
 def sim_start(key, sim, count):
     """(particle index, simulation key) of simulation ``sim`` from the search key."""
-    k_part, k_sim = jax.random.split(jax.random.fold_in(key, sim))
+    k_part, k_sim = rng.split2(jax.random.fold_in(key, sim))
     return jax.random.randint(k_part, (), 0, count), k_sim
 
 
