@@ -102,9 +102,7 @@ class _PlannerConfigMethods:
 
     def burst(self, domain) -> int:
         """Rollout steps per lane iteration: ``rollout_burst`` or the domain's default."""
-        if self.rollout_burst is not None:
-            return self.rollout_burst
-        return int(getattr(domain, OPTIONS["rollout_burst"].domain_default))
+        return resolve_burst(self.rollout_burst, domain)
 
     def depth(self, discount: float) -> int:
         return horizon(discount) if self.max_depth is None else self.max_depth
@@ -147,3 +145,11 @@ def make_knobs(domain, **overrides) -> dict:
                 else getattr(domain, opt.domain_default)
         knobs[opt.name] = float(opt.check(v))
     return {k: jnp.asarray(v, jnp.float32) for k, v in knobs.items()}
+
+
+def resolve_burst(rollout_burst, domain) -> int:
+    """Rollout steps per lane iteration: ``rollout_burst`` when given, else ``domain``'s
+    default (the ``rollout_burst`` option's domain attribute)."""
+    if rollout_burst is not None:
+        return int(rollout_burst)
+    return int(getattr(domain, OPTIONS["rollout_burst"].domain_default))

@@ -40,7 +40,8 @@ use_all_cpu_cores()
 
 from airec_jax.experiments import sweep  # noqa: E402
 from airec_jax.play.runner import run_cell  # noqa: E402
-from airec_jax.experiments.sweep_cells import parts_of, seconds_per_episode  # noqa: E402
+from airec_jax.experiments.sweep_cells import (  # noqa: E402
+    burst_shapes_episodes, parts_of, seconds_per_episode)
 
 # Per-episode results compared (those the file keeps: schema-1 files have the first
 # three; schema 2 adds the terminal and belief-empty flags and the intention metrics).
@@ -132,7 +133,7 @@ def replay_options(rec):
     played with where its episodes depend on the burst (``parallel_sims`` > 1; the
     domain's default may have changed since). None: such a record without its burst."""
     options = dict(rec["cell"]["options"])
-    if int(options.get("parallel_sims") or 1) > 1 and options.get("rollout_burst") is None:
+    if burst_shapes_episodes(options) and options.get("rollout_burst") is None:
         if rec.get("rollout_burst") is None:
             return None
         options["rollout_burst"] = rec["rollout_burst"]

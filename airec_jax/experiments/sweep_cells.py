@@ -256,14 +256,19 @@ def schedule_burst(cell: Cell) -> Optional[int]:
     version may change (Assembly's went from 1 to 4), so a record of such a cell is
     the same cell only if it was played with the same burst."""
     opts = dict(cell.options)
-    if int(opts.get("parallel_sims") or 1) <= 1:
+    if not burst_shapes_episodes(opts):
         return None
-    if opts.get("rollout_burst") is not None:
-        return int(opts["rollout_burst"])
+    from airec_jax.config import resolve_burst
     from airec_jax.model import registry
-    from airec_jax.options import OPTIONS
-    dom = registry.get(cell.domain, cell.setting).domain
-    return int(getattr(dom, OPTIONS["rollout_burst"].domain_default))
+    burst = opts.get("rollout_burst")
+    dom = None if burst is not None else registry.get(cell.domain, cell.setting).domain
+    return resolve_burst(burst, dom)
+
+
+def burst_shapes_episodes(options: dict) -> bool:
+    """Do a cell's episodes depend on its rollout burst? Only with several simulations of
+    a tree at once (``parallel_sims`` > 1); with one, any burst plays the same episodes."""
+    return int(options.get("parallel_sims") or 1) > 1
 
 
 def _extendable(rec: dict, diff: dict) -> bool:
