@@ -73,7 +73,6 @@ def main():
     ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_cell_args(ap, sims=256, episodes=8)
     add_option_arg(ap, "lanes", default=8)
-    add_option_arg(ap, "rollout_burst")
     ap.add_argument("--trace", action="store_true",
                     help="also profile one run (keep --sims and --episodes small)")
     args = ap.parse_args()
