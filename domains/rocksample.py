@@ -91,6 +91,15 @@ def check_efficiency(distance):
     return 0.5 * (1.0 + jnp.exp2(-distance / HALF_EFFICIENCY_DISTANCE))
 
 
+def _points_of(collected, count, measured, logodds):
+    """float32[k]: each rock's PGS points from its evidence (RockSample._points)."""
+    uncertain = (measured > 0) & (jnp.abs(logodds) < LOGODDS_HALF_ENTROPY)
+    pts = jnp.where(collected == COLLECTED_GOOD, jnp.where(count != 0, 1.0, 0.0),
+                    jnp.where(collected == COLLECTED_BAD, -1.0,
+                              jnp.where(uncertain, -1.0, 0.0)))
+    return pts.astype(jnp.float32)
+
+
 @dataclasses.dataclass(frozen=True, repr=False)
 class RockSample(Domain):
     name = "rocksample"
@@ -311,12 +320,7 @@ class RockSample(Domain):
         """float32[k]: each rock's PGS points (the C++ ROCKSAMPLE::PGS, per rock):
         collected good with a reading count good - bad != 0: +1; collected bad: -1; not
         collected, measured, with binary entropy H(P(good)) > 0.5: -1; else 0."""
-        ev = self.evidence(state)
-        c = ev["collected"]
-        uncertain = (ev["measured"] > 0) & (jnp.abs(ev["logodds"]) < LOGODDS_HALF_ENTROPY)
-        pts = jnp.where(c == COLLECTED_GOOD, jnp.where(ev["count"] != 0, 1.0, 0.0),
-                        jnp.where(c == COLLECTED_BAD, -1.0, jnp.where(uncertain, -1.0, 0.0)))
-        return pts.astype(jnp.float32)
+        return _points_of(**self.evidence(state))
 
     def pgs(self, state, params):
         """The PGS point function p(s): the sum of every rock's points."""
@@ -327,6 +331,43 @@ class RockSample(Domain):
         sampled or checked one; a move touches none), which is every rock whose points
         can change in one step."""
         return self.pgs(next_state, params) - self.pgs(state, params)
+
+    def pgs_lookahead(self, key, state, params):
+        """The protocol's default look-ahead (every action stepped once on a copy, with
+        the keys ``split(key, A)``, scored by ``pgs_delta``), bit for bit, without the
+        steps (docs/models.md#rocksample-pgs). Only the touched rock's points can change:
+        none for a move; for a sample the rock under the robot, if not yet collected,
+        becomes collected good or bad; for check i a reading drawn as the step draws
+        it (the one uniform of ``keys[5 + i]``) advances rock i's evidence if it is not
+        collected. The points are integers, so p(s) - points_i(s) + points_i(s') is
+        exactly the default's p(s) + (p(s') - p(s))."""
+        k = self.k
+        keys = jax.random.split(key, self.num_actions)
+        ev = self.evidence(state)
+        pts = _points_of(**ev)
+        base = jnp.sum(pts)
+        fresh = ev["collected"] == NOT_COLLECTED
+        q = state[Q0:Q0 + k]
+
+        on = jnp.stack(self._on_rock(state))
+        sampled = jnp.where(on & fresh, jnp.where(q == 1, COLLECTED_GOOD, COLLECTED_BAD),
+                            ev["collected"])
+        v_sample = base + jnp.sum(_points_of(sampled, ev["count"], ev["measured"],
+                                             ev["logodds"]) - pts)
+
+        rocks = jnp.arange(k)
+        u = jax.vmap(lambda kk: jax.random.uniform(kk))(keys[CHECK0:])
+        z = jax.vmap(lambda ui, i: self._check(ui, state, i))(u, rocks)
+        good = z == OBS_GOOD
+        eff = jax.vmap(lambda i: check_efficiency(self._distance(state, i)))(rocks)
+        step = jnp.log(eff) - jnp.log(1.0 - eff)
+        count = ev["count"] + jnp.where(fresh, jnp.where(good, 1, -1), 0)
+        measured = ev["measured"] + fresh.astype(jnp.int32)
+        logodds = jnp.where(fresh, ev["logodds"] + jnp.where(good, step, -step),
+                            ev["logodds"])
+        v_check = base + (_points_of(ev["collected"], count, measured, logodds) - pts)
+        return jnp.concatenate([jnp.full((SAMPLE,), base), v_sample[None],
+                                v_check]).astype(jnp.float32)
 
     def pgs_candidates(self, state, params):
         """The C++ GeneratePGS scores its legal set (``cpp_legal``)."""
