@@ -28,6 +28,12 @@ setting. `--without-patch q27` (or `hotel_reset`) builds the C++ without that mo
 fix, in its own cache folder: the published start-state leak, to see what it does to a
 number (the crash fixes and the step counters always stay in). Bad input, a failed build
 or a failed run: one line, exit 2.
+
+`--cpp-chunk-episodes K` (with `--cpp-only`, `--json` and one repeat) plays each C++ cell
+as chunks of K episodes, chunk c its own process seeded c past the C++'s fixed seed 0
+(the `seed` patch; chunk 0 is the first K episodes of the one-stream run), and rewrites
+the JSON after every chunk: the same command after a stop resumes at the first chunk not
+written, so a run of many hours loses at most one chunk.
 """
 import argparse
 import json
@@ -102,7 +108,18 @@ def parse_args(argv=None):
                          f"{', '.join(pc.OPTIONAL_PATCHES)}): the published code's behaviour "
                          "there; its own cached build")
     ap.add_argument("--json", default=None, help="write results with provenance here")
-    return ap.parse_args(argv)
+    ap.add_argument("--cpp-chunk-episodes", type=int_arg("cpp-chunk-episodes", 1),
+                    default=None, metavar="K",
+                    help="with --cpp-only and --json: play each C++ cell in chunks of K "
+                         "episodes (chunk c seeded c), the JSON rewritten after each; "
+                         "rerunning resumes")
+    args = ap.parse_args(argv)
+    if args.cpp_chunk_episodes is not None:
+        for ok, what in ((args.cpp_only, "--cpp-only"), (args.json, "--json PATH"),
+                         (args.repeats == 1, "--repeats 1")):
+            if not ok:
+                ap.error(f"--cpp-chunk-episodes needs {what}")
+    return args
 
 
 def error(msg):
@@ -175,10 +192,60 @@ def main(argv=None):
     if args.build_only:
         return 0
 
+    def document(results):
+        return {
+            "command": [sys.executable, *sys.argv] if argv is None else ["peer_cpp", *argv],
+            "git_commit": _git("rev-parse", "HEAD"),
+            "git_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+            "jax_version": results[0].get("jax_version") if results else None,
+            "device": results[0].get("device") if results else None,
+            "cpp_only": args.cpp_only, "rollout": args.rollout, "rng": args.rng,
+            "host": {"cpu": _cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version()},
+            "episodes": args.episodes, "repeats": args.repeats, "seed_ours": args.seed,
+            "seed_cpp": 0, "cpp_chunk_episodes": args.cpp_chunk_episodes,
+            "cpp_core": args.cpp_core, "our_core": args.our_core,
+            "peer": {"repository": "DFKI-NI/intention_recognition_ros", "folder": "src/rageplan",
+                     "source_dir": source, "source_commit": commit,
+                     "source_hash": info["hash"], "cache_dir": info["cache_dir"],
+                     "patches": [{"name": p.name, "file": p.path, "why": p.why}
+                                 for p in pc.patches_without(args.without_patch)],
+                     "without_patches": sorted(args.without_patch),
+                     "compiler": info["compiler_version"], "flags": info["flags"]},
+            "cells": results,
+        }
+
+    def write(results):
+        from airec_jax.io import write_json_atomic
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        write_json_atomic(args.json, document(results))
+
+    stopped = {}
+    if args.cpp_chunk_episodes is not None:
+        try:
+            stopped = pc.stopped_chunks(args.json, info["hash"], args.episodes,
+                                        args.cpp_chunk_episodes)
+        except pc.PeerError as e:
+            error(str(e))
+
     results = []
     work_root = tempfile.mkdtemp(prefix="peer_cpp_")
     for cell in cells:
         cpp_runs, our_runs = [], []
+        chunks = None
+        if args.cpp_chunk_episodes is not None:
+            def save(got, cell=cell):
+                write(results + [_cpp_only_result(cell, args, pc.merge_chunks(got), got)])
+            try:
+                chunks = pc.run_cpp_chunks(info["exe"], cell, args.episodes,
+                                           args.cpp_chunk_episodes,
+                                           os.path.join(work_root, cell.name), args.cpp_core,
+                                           stopped.get(cell.name, []), save)
+            except pc.PeerError as e:
+                error(str(e))
+            results.append(_cpp_only_result(cell, args, pc.merge_chunks(chunks), chunks))
+            print(f"  {cell.name}: {len(chunks)} chunks, C++ "
+                  f"{results[-1]['cpp_wall_seconds']:.2f} s", file=sys.stderr, flush=True)
+            continue
         for r in range(args.repeats):
             wd = os.path.join(work_root, f"{cell.name}-{r}")
             try:
@@ -194,16 +261,7 @@ def main(argv=None):
                   f"{cpp_runs[-1]['wall_seconds']:.2f} s, ours {our_runs[-1]['wall_seconds']:.2f} s "
                   f"(+{our_runs[-1]['compile_seconds']:.1f} s compile)", file=sys.stderr, flush=True)
         cpp_wall = pc.summarise([c["wall_seconds"] for c in cpp_runs])
-        c0 = cpp_runs[0]
-        cpp_row = {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
-                   "cpu_seconds": [c["cpu_seconds"] for c in cpp_runs],
-                   **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
-                                         "undiscounted_return_mean", "undiscounted_return_se",
-                                         "terminated", "episode_returns",
-                                         "episode_undiscounted_returns")},
-                   **{k: c0[k] for k in ("tree_steps", "rollout_steps", "searches") if k in c0},
-                   "rolloutKnowledge": cell.knowledge[0], "fTable": cell.knowledge[1],
-                   "command": c0["command"]}
+        cpp_row = _cpp_row(cell, cpp_runs)
         if args.cpp_only:
             results.append({"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
                             "planner": cell.planner, "rollout": cell.rollout,
@@ -264,30 +322,35 @@ def main(argv=None):
               "fastest of the repeats each)")
 
     if args.json:
-        doc = {
-            "command": [sys.executable, *sys.argv] if argv is None else ["peer_cpp", *argv],
-            "git_commit": _git("rev-parse", "HEAD"),
-            "git_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
-            "jax_version": results[0].get("jax_version") if results else None,
-            "device": results[0].get("device") if results else None,
-            "cpp_only": args.cpp_only, "rollout": args.rollout, "rng": args.rng,
-            "host": {"cpu": _cpu_model(), "cpus": os.cpu_count(), "python": platform.python_version()},
-            "episodes": args.episodes, "repeats": args.repeats, "seed_ours": args.seed,
-            "seed_cpp": 0, "cpp_core": args.cpp_core, "our_core": args.our_core,
-            "peer": {"repository": "DFKI-NI/intention_recognition_ros", "folder": "src/rageplan",
-                     "source_dir": source, "source_commit": commit,
-                     "source_hash": info["hash"], "cache_dir": info["cache_dir"],
-                     "patches": [{"name": p.name, "file": p.path, "why": p.why}
-                                 for p in pc.patches_without(args.without_patch)],
-                     "without_patches": sorted(args.without_patch),
-                     "compiler": info["compiler_version"], "flags": info["flags"]},
-            "cells": results,
-        }
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(doc, fh, indent=1)
+        write(results)
         print(f"wrote {args.json}")
     return 0
+
+
+def _cpp_row(cell, cpp_runs, chunks=None):
+    """The C++ side of a cell's record, from its repeats (the first gives the returns)
+    or, for a chunked run, its merged chunks (one "repeat") and the chunks themselves."""
+    c0 = cpp_runs[0]
+    row = {"wall_seconds": [c["wall_seconds"] for c in cpp_runs],
+           "cpu_seconds": [c["cpu_seconds"] for c in cpp_runs],
+           **{k: c0[k] for k in ("discounted_return_mean", "discounted_return_se",
+                                 "undiscounted_return_mean", "undiscounted_return_se",
+                                 "terminated", "episode_returns",
+                                 "episode_undiscounted_returns")},
+           **{k: c0[k] for k in ("tree_steps", "rollout_steps", "searches") if k in c0},
+           "rolloutKnowledge": cell.knowledge[0], "fTable": cell.knowledge[1],
+           "command": c0["command"]}
+    if chunks is not None:
+        row["chunks"] = chunks
+    return row
+
+
+def _cpp_only_result(cell, args, merged, chunks):
+    return {"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
+            "planner": cell.planner, "rollout": cell.rollout, "sims": cell.sims,
+            "episodes": sum(c["episodes"] for c in chunks), "requested_episodes": args.episodes,
+            "cpp_wall_seconds": merged["wall_seconds"],
+            "cpp": _cpp_row(cell, [merged], chunks)}
 
 
 def _which(name):

@@ -58,6 +58,16 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   past its array of five and ``--fTable 1`` aborts (heap corruption) in the first search.
   Drop those two entries, which the revision never reads: bring black and yellow are always
   allowed, as in our model (docs/hotel.md#ire). POMCP and PGS do not use the table.
+* ``seed`` and ``seed_main``: a stream offset c from the environment (``AIREC_CPP_SEED``;
+  unset or 0: the published stream). Some problems seed in their constructor
+  (``RandomSeed(0)``: Assembly, the hotel), the others never do and run on ``rand()``'s
+  default stream, which is ``srand(1)``'s (Maintenance's ``incorap_mini``, and
+  RockSample(7,8), whose ``Init_7_8`` skips the ``RandomSeed(0)`` of ``InitGeneral``).
+  So ``RandomSeed(seed)`` (``utils.h``) seeds ``srand(seed + 65536 c)`` and ``main``
+  starts with ``srand(1 + 65536 c)`` when the variable is set (not ``seed + c``: glibc's
+  ``srand`` takes 0 for 1, so chunk 1 would replay a seed-0 problem's stream). A run in chunks (``scripts/peer_cpp.py
+  --cpp-chunk-episodes``) plays chunk c as its own process with ``AIREC_CPP_SEED=c``: chunk
+  0 is the first episodes of the one-stream run, the others are streams of their own.
 * ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
   ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and the
   searches (``SelectAction`` calls of ``experiment.cpp``: one per real step), and print
@@ -80,8 +90,8 @@ from airec_jax.options import RNGS, variant_suffix
 # Files of the rageplan folder that identify it and that the build needs.
 REQUIRED_FILES = ("main.cpp", "mcts.cpp", "experiment.cpp", "Parser.h", "incorap_mini.cpp",
                   "maintenance_worker.cpp", "assembly_robot.cpp", "assembly_worker.h",
-                  "hotel_robot.cpp")
-PATCH_VERSION = "5"          # bump when PATCHES change, so old cached builds are not reused
+                  "hotel_robot.cpp", "utils.h")
+PATCH_VERSION = "8"          # bump when PATCHES change, so old cached builds are not reused
 CXXFLAGS = ("-O3", "-std=c++11")   # the authors' CMakeLists: -O3, C++11
 EXE_NAME = "rageplan"
 CPP_TIMEOUT_ARG = 10_000_000   # seconds: never truncate a run (its default is 1000)
@@ -137,6 +147,18 @@ PATCHES = (
           "            ftable.addEntry(A_BRING_PARTS + f, f + NumTypes);",
           "bring black/yellow name features past the table; the revision writes out of "
           "bounds and RAGE aborts (docs/hotel.md#ire)"),
+    Patch("seed", "utils.h", "    srand(seed);\n",
+          "    // airec_jax peer patch: a chunked run adds AIREC_CPP_SEED (unset: the seed)\n"
+          '    const char* airec_seed = getenv("AIREC_CPP_SEED");\n'
+          "    srand(seed + (airec_seed ? 65536u * atoi(airec_seed) : 0u));\n",
+          "chunked runs: chunk c seeds its stream c past the problem's fixed seed"),
+    Patch("seed_main", "main.cpp", "int main(int argc, char* argv[])\n{\n",
+          "#include <cstdlib>\nint main(int argc, char* argv[])\n{\n"
+          "    // airec_jax peer patch: a chunked run offsets rand()'s default seed 1\n"
+          '    if (const char* airec_seed = getenv("AIREC_CPP_SEED"))\n'
+          "        srand(1u + 65536u * atoi(airec_seed));\n",
+          "chunked runs: chunk c seeds the default stream (srand(1)) c past it, for the "
+          "problems that never call RandomSeed"),
     Patch("steps", "mcts.cpp", '#include "mcts.h"\n',
           '#include "mcts.h"\n#include <cstdio>\n'
           "// airec_jax peer patch: count the simulated steps, report them at exit.\n"
@@ -456,10 +478,12 @@ def parse_cpp_output(text: str, episodes: int | None = None) -> dict:
             "terminated": len(_TERMINAL.findall(text))}
 
 
-def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None) -> dict:
+def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None,
+            seed_offset: int = 0) -> dict:
     """One timed C++ run of a cell: wall_seconds (the process's wall time) and
     cpu_seconds (its user + system CPU time, which other load on the core does not
-    inflate)."""
+    inflate). ``seed_offset``: the ``seed`` patch's AIREC_CPP_SEED (0: the published
+    stream)."""
     import resource
     import time
     os.makedirs(workdir, exist_ok=True)
@@ -471,7 +495,8 @@ def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None)
         cmd = ["taskset", "-c", str(core), *cmd]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True)
+    env = dict(os.environ, AIREC_CPP_SEED=str(seed_offset))
+    res = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
@@ -481,7 +506,80 @@ def run_cpp(exe: str, cell: Cell, episodes: int, workdir: str, core: int | None)
         raise PeerError(f"the C++ planner failed on {cell.name} (exit {res.returncode}; "
                         f"output in {workdir}/stdout.txt)")
     return {**parse_cpp_output(res.stdout, episodes), **parse_step_counts(res.stderr),
-            "wall_seconds": wall, "cpu_seconds": cpu, "command": cmd}
+            "wall_seconds": wall, "cpu_seconds": cpu, "command": cmd,
+            "cpp_seed": seed_offset}
+
+
+
+def chunk_sizes(episodes: int, chunk: int) -> list[int]:
+    """Episodes of each chunk of a chunked run: ``chunk`` each, the last the rest."""
+    return [min(chunk, episodes - first) for first in range(0, episodes, chunk)]
+
+
+def merge_chunks(chunks: list[dict]) -> dict:
+    """One run's record from its chunks in order (run_cpp results, chunk c seeded c):
+    the per-episode returns joined, mean and SE over all of them
+    (:func:`airec_jax.stats.mean_se`, as for one run), seconds and step counts summed."""
+    from airec_jax.stats import mean_se
+    disc = [x for c in chunks for x in c["episode_returns"]]
+    undisc = [x for c in chunks for x in c["episode_undiscounted_returns"]]
+    m, se = mean_se(disc)
+    um, use = mean_se(undisc)
+    out = {"episode_returns": disc, "episode_undiscounted_returns": undisc,
+           "discounted_return_mean": m, "discounted_return_se": se,
+           "undiscounted_return_mean": um, "undiscounted_return_se": use,
+           "terminated": sum(c["terminated"] for c in chunks),
+           "wall_seconds": sum(c["wall_seconds"] for c in chunks),
+           "cpu_seconds": sum(c["cpu_seconds"] for c in chunks),
+           "command": chunks[0]["command"]}
+    for k in ("tree_steps", "rollout_steps", "searches"):
+        if all(k in c for c in chunks):
+            out[k] = sum(c[k] for c in chunks)
+    return out
+
+
+def stopped_chunks(json_path: str, build_hash: str, episodes: int, chunk: int) -> dict:
+    """{cell name: its finished chunks} of the chunked run that ``json_path`` holds
+    (nothing if the file does not exist). PeerError if it holds another run: another
+    build, episode count or chunk size, or no chunks at all."""
+    import json
+    if not os.path.exists(json_path):
+        return {}
+    try:
+        with open(json_path) as fh:
+            doc = json.load(fh)
+        mine = (doc["peer"]["source_hash"], doc["episodes"], doc.get("cpp_chunk_episodes"))
+        cells = {r["cell"]: r["cpp"]["chunks"] for r in doc["cells"]}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise PeerError(f"--json {json_path}: not a chunked run's file to resume "
+                        f"({type(e).__name__}: {e}); remove it or choose another path") from None
+    want = (build_hash, episodes, chunk)
+    if mine != want:
+        raise PeerError(f"--json {json_path} holds another run (build {mine[0]}, "
+                        f"{mine[1]} episodes, chunks of {mine[2]}; this one: build "
+                        f"{want[0]}, {episodes} episodes, chunks of {chunk}); remove it or "
+                        "choose another path")
+    return cells
+
+
+def run_cpp_chunks(exe: str, cell: Cell, episodes: int, chunk: int, workdir: str,
+                   core: int | None, done: list[dict], save) -> list[dict]:
+    """A chunked C++ run of a cell: chunk c (:func:`chunk_sizes`) is its own process
+    seeded c (the ``seed`` patch). ``done``: the chunks a stopped run finished (kept, not
+    rerun); after each new chunk ``save(chunks)`` is called, so a run that is stopped
+    loses at most the chunk under way. Returns every chunk."""
+    sizes = chunk_sizes(episodes, chunk)
+    got = [c["episodes"] for c in done]
+    if got != sizes[:len(got)] or [c["cpp_seed"] for c in done] != list(range(len(done))):
+        raise PeerError(f"the stopped run's chunks (episodes {got}) are not the first chunks "
+                        f"of {episodes} episodes in chunks of {chunk} ({sizes})")
+    chunks = list(done)
+    for c in range(len(chunks), len(sizes)):
+        r = run_cpp(exe, cell, sizes[c], os.path.join(workdir, f"chunk{c}"), core,
+                    seed_offset=c)
+        chunks.append({**r, "episodes": sizes[c]})
+        save(list(chunks))
+    return chunks
 
 
 _STEPS = re.compile(r"^airec_sim_steps tree=(\d+) rollout=(\d+) searches=(\d+)\s*$", re.M)

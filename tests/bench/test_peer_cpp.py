@@ -62,8 +62,17 @@ int search() {
         return action;
 }
 """
+UTILS_H = """#include <stdlib.h>
+inline void RandomSeed(int seed)
+{
+    srand(seed);
+}
+"""
 MAIN_CPP = """#include "assembly_worker.h"
-int main() { ASSEMBLY_PARAMS p; p.ASSEMBLY_INCORAP(); return p.needsGlue.size() == 2 ? 0 : 1; }
+int main(int argc, char* argv[])
+{
+    ASSEMBLY_PARAMS p; p.ASSEMBLY_INCORAP(); return p.needsGlue.size() == 2 ? 0 : 1;
+}
 """
 
 
@@ -73,7 +82,7 @@ def fake_rageplan(root, main=MAIN_CPP):
         with open(os.path.join(root, f), "w") as fh:
             fh.write({"assembly_worker.h": WORKER_H, "assembly_robot.cpp": ROBOT_CPP,
                       "hotel_robot.cpp": HOTEL_CPP, "mcts.cpp": MCTS_CPP, "experiment.cpp": EXPERIMENT_CPP,
-                      "main.cpp": main}.get(f, "// stand-in\n"))
+                      "utils.h": UTILS_H, "main.cpp": main}.get(f, "// stand-in\n"))
     with open(os.path.join(root, "mcts.h"), "w") as fh:
         fh.write("#pragma once\n")
     return root
@@ -170,8 +179,9 @@ def test_cpp_configuration():
 
 def test_patches(tmp_path):
     src = fake_rageplan(str(tmp_path / "rp"))
-    assert pc.apply_patches(src) == ["glue", "q27", "hotel_reset", "hotel_ftable", "steps",
-                                     "steps_tree", "steps_rollout", "steps_search"]
+    assert pc.apply_patches(src) == ["glue", "q27", "hotel_reset", "hotel_ftable", "seed",
+                                     "seed_main", "steps", "steps_tree", "steps_rollout",
+                                     "steps_search"]
     assert "if (f + NumTypes < NumFeatures)" in open(os.path.join(src, "hotel_robot.cpp")).read()
     assert ("state->po_objects.clear(); state->p_empty.clear();"
             in open(os.path.join(src, "hotel_robot.cpp")).read())
@@ -298,7 +308,8 @@ def test_script_build_cached_and_failure(tmp_path):
     assert open(os.path.join(src, "assembly_worker.h")).read() == WORKER_H   # source untouched
     res = run_script(src, "--build-only", "--cache-dir", cache)
     assert res.returncode == 0 and "cached build" in res.stdout, res.stderr
-    broken = fake_rageplan(str(tmp_path / "broken"), main="int main( {\n")
+    broken = fake_rageplan(str(tmp_path / "broken"),
+                           main="int main(int argc, char* argv[])\n{\n    return x y;\n")
     assert_one_line_error(run_script(broken, "--build-only", "--cache-dir", cache),
                           "build failed", "build.log")
 
@@ -321,3 +332,145 @@ def test_run_cpp_reports_the_child_cpu_time(tmp_path):
     assert res["episode_returns"] == [-37.0862, -28.2034, -20.9125]
     assert res["wall_seconds"] >= 0.6
     assert 0.25 <= res["cpu_seconds"] <= res["wall_seconds"] - 0.2
+
+
+# ---- chunked C++ runs (--cpp-chunk-episodes) ---------------------------------------------
+SEED_MAIN = """#include <cstdio>
+#include "utils.h"
+int main(int argc, char* argv[])
+{
+    int a = rand();
+    if (argc > 1) RandomSeed(0);   // as a constructor that seeds does
+    std::printf("%d %d\\n", a, rand());
+    return 0;
+}
+"""
+REF_MAIN = """#include <cstdio>
+#include <cstdlib>
+int main(int argc, char* argv[])
+{
+    srand(atoi(argv[1])); int a = rand();
+    srand(atoi(argv[2])); std::printf("%d %d\\n", a, rand());
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(not HAVE_GXX, reason="needs g++")
+def test_seed_patches_offset_both_streams_by_the_environment(tmp_path):
+    """With AIREC_CPP_SEED = c, rand()'s default stream (srand(1)'s, where a problem never
+    seeds) becomes srand(1 + 65536 c)'s and RandomSeed(s) seeds srand(s + 65536 c); unset
+    or 0 is the published program; chunk 1 of a seed-0 problem is not its chunk 0 (glibc
+    takes srand(0) for srand(1))."""
+    src = fake_rageplan(str(tmp_path / "rp"), main=SEED_MAIN)
+    pc.apply_patches(src)
+    gxx = os.environ.get("CXX", "g++")
+    exe, ref = tmp_path / "seed", tmp_path / "ref"
+    subprocess.run([gxx, "-I", src, os.path.join(src, "main.cpp"), "-o", str(exe)],
+                   check=True, capture_output=True)
+    (tmp_path / "ref.cpp").write_text(REF_MAIN)
+    subprocess.run([gxx, str(tmp_path / "ref.cpp"), "-o", str(ref)], check=True,
+                   capture_output=True)
+    base = {k: v for k, v in os.environ.items() if k != "AIREC_CPP_SEED"}
+
+    def run(exe, *args, seed=None):
+        env = base if seed is None else dict(base, AIREC_CPP_SEED=seed)
+        return subprocess.run([str(exe), *args], capture_output=True, text=True, check=True,
+                              env=env).stdout.split()
+
+    # default stream, then RandomSeed(0)
+    assert run(exe, "x") == run(exe, "x", seed="0") == run(ref, "1", "0")
+    assert run(exe, "x", seed="3") == run(ref, str(1 + 3 * 65536), str(3 * 65536))
+    # a problem that never seeds: the default stream alone
+    assert run(exe)[0] == run(ref, "1", "1")[0]
+    assert run(exe, seed="3")[0] == run(ref, str(1 + 3 * 65536), "1")[0]
+    # chunks 0 and 1 of a problem that seeds 0 differ
+    assert run(exe, "x")[1] != run(exe, "x", seed="1")[1]
+    assert run(exe, "x")[0] != run(exe, "x", seed="1")[0]
+
+
+FAKE_CHUNK_PLANNER = """#!{python}
+import os, sys
+seed = int(os.environ.get("AIREC_CPP_SEED", "0"))
+runs = int(sys.argv[sys.argv.index("--runs") + 1])
+with open({log!r}, "a") as fh:
+    fh.write(f"{{seed}} {{runs}}\\n")
+if str(seed) == os.environ.get("FAKE_FAIL_SEED"):
+    sys.exit(1)
+rets = [100.0 * seed + i for i in range(runs)]
+for i, r in enumerate(rets):
+    print(f"Discounted return = {{r}}, average = {{sum(rets[:i + 1]) / (i + 1)}}")
+    print(f"Undiscounted return = {{r + 1}}, average = 0")
+print(f"Runs = {{runs}}")
+"""
+
+
+def _chunk_planner(tmp_path):
+    exe, log = tmp_path / "fake_planner", tmp_path / "calls.txt"
+    exe.write_text(FAKE_CHUNK_PLANNER.format(python=sys.executable, log=str(log)))
+    exe.chmod(0o755)
+    return str(exe), log
+
+
+def test_chunked_run_resumes_after_a_stop(tmp_path, monkeypatch):
+    """25 episodes in chunks of 10: chunk c is one process seeded c with its own episode
+    count; a run stopped in chunk 2 has saved chunks 0 and 1, and the rerun from them
+    plays chunk 2 only; the merged record joins the episodes in chunk order."""
+    exe, log = _chunk_planner(tmp_path)
+    cell = pc.parse_cells("rocksample-pgs", sims=1024)[0]
+    saved = []
+    monkeypatch.setenv("FAKE_FAIL_SEED", "2")
+    with pytest.raises(pc.PeerError, match="failed on rocksample"):
+        pc.run_cpp_chunks(exe, cell, 25, 10, str(tmp_path / "w"), None, [], saved.append)
+    assert [[c["cpp_seed"] for c in s] for s in saved] == [[0], [0, 1]]
+    monkeypatch.delenv("FAKE_FAIL_SEED")
+    chunks = pc.run_cpp_chunks(exe, cell, 25, 10, str(tmp_path / "w2"), None, saved[-1],
+                               saved.append)
+    assert log.read_text().split("\n")[:-1] == ["0 10", "1 10", "2 5", "2 5"]
+    assert [c["episodes"] for c in chunks] == [10, 10, 5]
+    merged = pc.merge_chunks(chunks)
+    want = [float(i) for i in range(10)] + [100.0 + i for i in range(10)] + [
+        200.0 + i for i in range(5)]
+    assert merged["episode_returns"] == want
+    assert merged["episode_undiscounted_returns"] == [r + 1 for r in want]
+    from airec_jax.stats import mean_se
+    assert (merged["discounted_return_mean"], merged["discounted_return_se"]) == mean_se(want)
+    assert merged["wall_seconds"] == pytest.approx(sum(c["wall_seconds"] for c in chunks))
+    # A finished run reruns nothing.
+    again = pc.run_cpp_chunks(exe, cell, 25, 10, str(tmp_path / "w3"), None, chunks,
+                              saved.append)
+    assert again == chunks and len(log.read_text().split("\n")) == 5
+
+
+def test_chunked_run_refusals(tmp_path):
+    exe, _ = _chunk_planner(tmp_path)
+    cell = pc.parse_cells("rocksample-pgs", sims=1024)[0]
+    one = pc.run_cpp_chunks(exe, cell, 10, 10, str(tmp_path / "a"), None, [], lambda c: None)
+    with pytest.raises(pc.PeerError, match="not the first chunks of 20 episodes in chunks of 5"):
+        pc.run_cpp_chunks(exe, cell, 20, 5, str(tmp_path / "b"), None, one, lambda c: None)
+
+
+def test_stopped_chunks_reads_only_its_own_run(tmp_path):
+    import json
+    path = tmp_path / "run.json"
+    assert pc.stopped_chunks(str(path), "h1", 100, 10) == {}
+    doc = {"peer": {"source_hash": "h1"}, "episodes": 100, "cpp_chunk_episodes": 10,
+           "cells": [{"cell": "rocksample-7x8-pgs-1024", "cpp": {"chunks": [{"x": 1}]}}]}
+    path.write_text(json.dumps(doc))
+    assert pc.stopped_chunks(str(path), "h1", 100, 10) == {
+        "rocksample-7x8-pgs-1024": [{"x": 1}]}
+    for args in (("h2", 100, 10), ("h1", 50, 10), ("h1", 100, 5)):
+        with pytest.raises(pc.PeerError, match="holds another run.*remove it"):
+            pc.stopped_chunks(str(path), *args)
+    path.write_text(json.dumps({"cells": []}))
+    with pytest.raises(pc.PeerError, match="not a chunked run's file"):
+        pc.stopped_chunks(str(path), "h1", 100, 10)
+
+
+def test_script_chunk_option_needs_cpp_only_json_and_one_repeat(tmp_path):
+    src = fake_rageplan(str(tmp_path / "rp"))
+    for extra, what in (([], "--cpp-only"), (["--cpp-only"], "--json"),
+                        (["--cpp-only", "--json", "x.json"], "--repeats 1")):
+        assert_one_line_error(run_script(src, "--cells", "rocksample-pgs",
+                                         "--cpp-chunk-episodes", "10", *extra),
+                              "--cpp-chunk-episodes needs", what)
