@@ -1,5 +1,6 @@
-"""The lane engine's backups: what the lanes whose simulation ended add to their trees
-(:class:`airec_jax.search.lane_state.Pending`), and writing it in, in place.
+"""The lane engine's backups and node insertions: what the lanes whose simulation ended
+add to their trees (:class:`airec_jax.search.lane_state.Pending`), and writing it in, in
+place.
 
 A scatter on a CPU costs per update, dropped or not, and most lanes do not end a
 simulation in a given step (a Maintenance simulation is about 4 steps long), so a
@@ -17,7 +18,9 @@ scan over the whole depth cap for every lane and every step made a RAGE step cos
 again a PGS step on the hotel, whose depth cap is 458 (1.73x there, 1.28x on Maintenance
 and Assembly RAGE at 1024 sims, outputs identical);
 the path's nodes and actions are read from the lane (its path arrays survive the start of
-the lane's next simulation until its first tree step, which comes after the backup). The
+the lane's next simulation until its first tree step, in the next iteration). The backups
+of a step are added at its end, after its in-place path writes: read before those
+writes, the path arrays were copied every iteration (:func:`add_backups`). The
 entries are added in the order a [lanes, depth] scatter adds them (lane by lane, the path
 from the root), so sums that two lanes of a tree add to the same node (wave-parallel
 search) are bit-identical too.
@@ -107,18 +110,25 @@ def _add_paths(eng, arrays, lanes, pend: Pending, drop):
     return jax.lax.fori_loop(0, eng.LW, lane_paths, arrays)
 
 
-def apply(eng, ts, table, pend: Pending, lanes):
-    """Apply the pending node insertions and backups (paths read from ``lanes``), and
-    remove the backed-up lanes' virtual visits. Returns (ts, table)."""
+def insert_nodes(eng, ts, pend: Pending):
+    """Write the previous step's node insertions into the hash tables. Returns ts.
+
+    At the start of the next step, not in the step that made them: a scatter into the
+    hash table in the step that also probes it makes XLA copy the table (O(N)) every
+    iteration."""
     t = ts.trees
-    # Node insertions of the previous step: written here, at the start of the next step,
-    # because a scatter into the hash table in the step that also probes it makes XLA
-    # copy the table (O(N)) every iteration.
     none = jnp.full_like(pend.slot, eng.H)
     t = phases.scatter("node_insert", lambda t, slot: t.replace(
         hash_keys=t.hash_keys.at[eng.tree_of, slot].set(pend.key, mode="drop"),
         hash_vals=t.hash_vals.at[eng.tree_of, slot].set(pend.node, mode="drop")),
         t, pend.slot, none)
+    return ts.replace(trees=t)
+
+
+def add_backups(eng, ts, table, pend: Pending, lanes):
+    """Add the pending backups (paths read from ``lanes``) and remove the backed-up
+    lanes' virtual visits. Returns (ts, table)."""
+    t = ts.trees
     ire, wave = eng.cfg.use_ire, eng.W > 1
     arrays = (t.node_visits, t.child_visits, t.child_value,
               table[0] if ire else None, table[1] if ire else None,

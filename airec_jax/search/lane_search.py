@@ -97,25 +97,30 @@ class Engine(SearchSetup):
         return jnp.all((lanes.sim >= self.N).reshape(self.B, self.W), axis=1)
 
     def run(self, ts, lanes, d1, table, params, keys, belief, count, stop):
-        """Step the lanes until ``stop(lanes)``; every backup applied on return.
+        """Step the lanes until ``stop(lanes)``; every backup and insertion applied on
+        return.
         Returns (ts, lanes, d1, table).
 
         One loop and no ``cond``: a ``lax.cond`` that passes the tree through one branch
         makes XLA copy the whole tree every iteration. belief, count, keys (per tree) and
         params (per lane) are loop-invariant."""
         def body(s: LoopState):
-            # The previous iteration's backups land first, so this iteration's reads see
-            # them (the sequential order) and the scatters can update the tree in place.
-            ts, table = lane_backup.apply(self, s.trees, s.table, s.pend, s.lanes)
+            # The previous iteration's node insertions land first (hash-table scatters
+            # in the step that probes the table would make XLA copy it); this step's
+            # backups land at its end, after its path writes: a backup loop that read the
+            # paths before those in-place writes made XLA copy two [lanes, D] path
+            # arrays every iteration (D = 458 on the hotel: 1.11-1.20x there).
+            # Either way the next step's reads see every backup (the sequential order).
+            ts = lane_backup.insert_nodes(self, s.trees, s.pend)
             ts, lanes, d1, pend = tree_step(self, ts, s.lanes, s.d1, params, keys, belief,
                                             count)
+            ts, table = lane_backup.add_backups(self, ts, s.table, pend, lanes)
             return LoopState(trees=ts, lanes=lanes, d1=d1, table=table, pend=pend)
 
         s = jax.lax.while_loop(lambda s: ~stop(s.lanes), body, LoopState(
             trees=ts, lanes=lanes, d1=d1, table=table,
             pend=lane_backup.no_pending(self, lanes)))
-        ts, table = lane_backup.apply(self, s.trees, s.table, s.pend, s.lanes)
-        return ts, s.lanes, s.d1, table
+        return lane_backup.insert_nodes(self, s.trees, s.pend), s.lanes, s.d1, s.table
 
 
 def search_lanes(domain, cfg, knobs, params, keys, belief, count, table, active):

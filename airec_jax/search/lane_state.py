@@ -58,8 +58,10 @@ class TreeSet:
 
 @chex.dataclass(frozen=True)
 class Pending:
-    """What the lanes' last step left to write into the trees before they are read again
-    (:mod:`airec_jax.search.lane_backup`); the paths themselves stay in the lanes.
+    """What a lane step leaves to write into the trees before they are read again
+    (:mod:`airec_jax.search.lane_backup`): the backups, added at the end of the same
+    step, and the node insertions (slot, key, node), carried to the start of the next;
+    the paths themselves stay in the lanes.
 
     length: int32[lanes]  tree steps of the simulation that ended (0: nothing to back up).
     returns: float32[lanes, D]  the returns G_t of its tree steps.

@@ -90,7 +90,7 @@ def _children(eng, ts, lanes, running, n, a, z, term):
         win, same = want, jnp.zeros_like(want)
     new_id = t.num_nodes[tid]
     nxt = jnp.where(child != EMPTY, child, jnp.where(win | same, new_id, EMPTY))
-    insert = (jnp.where(win, slot, eng.H), ekey, new_id)     # applied by lane_backup.apply
+    insert = (jnp.where(win, slot, eng.H), ekey, new_id)     # lane_backup.insert_nodes, next step
     t = t.replace(num_nodes=t.num_nodes + jnp.zeros((B,), jnp.int32).at[tid].add(
         win.astype(jnp.int32)))
     ts = ts.replace(trees=t)
@@ -119,8 +119,9 @@ def _next_sims(eng, ts, ends, current):
 def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
     """Advance every running lane by one robot step; lanes whose simulation ended
     record their depth-1 outputs and start their tree's next one (or park).
-    params: per lane. Returns (ts, lanes, d1, pend); pend must be applied before the
-    tree is read again."""
+    params: per lane. Returns (ts, lanes, d1, pend); pend's backups
+    (lane_backup.add_backups, paths read from the returned lanes) and node insertions
+    (lane_backup.insert_nodes) must be applied before the tree is read again."""
     tid, t, D = eng.tree_of, ts.trees, eng.D
     running = lanes.sim < eng.N
     node = lanes.node
