@@ -552,34 +552,42 @@ def combined_se_units(a: tuple, b: tuple) -> float:
 
 
 def _differences(data, problems, paper_rows, episodes) -> list:
-    """RAGE - POMCP at the largest budget both ran, in combined standard errors, beside
-    the paper's (its Table 1 values)."""
+    """RAGE - POMCP, and PGS - POMCP where the results hold PGS cells, at the largest
+    budget both ran, in combined standard errors, beside the paper's (its Table 1)."""
+    out = _differences_of("rage", data, problems, paper_rows, episodes)
+    if any(k[2] == "pgs" for k in data):
+        out += _differences_of("pgs", data, problems, paper_rows, episodes)
+    return out
+
+
+def _differences_of(planner, data, problems, paper_rows, episodes) -> list:
     rows = []
     for domain, setting, label in problems:
-        rage = {p[0]: p for p in data.get((domain, setting, "rage"), [])}
+        other = {p[0]: p for p in data.get((domain, setting, planner), [])}
         pomcp = {p[0]: p for p in data.get((domain, setting, "pomcp"), [])}
-        common = sorted(set(rage) & set(pomcp))
+        common = sorted(set(other) & set(pomcp))
         if not common:
             continue
         n = common[-1]
-        r, p = rage[n][1:], pomcp[n][1:]
+        r, p = other[n][1:], pomcp[n][1:]
         eps = "/".join(str(episodes[k]) for k in ((domain, setting, "pomcp", n),
-                                                   (domain, setting, "rage", n))
+                                                   (domain, setting, planner, n))
                        if k in episodes)
         prow = paper_rows.get((domain, setting)) or (
             paper_rows.get((domain, None)) if domain == "assembly" else None)
         ref = "\u2014"
-        if prow and prow.get("rage") and prow.get("pomcp"):
-            pr, pp = prow["rage"], prow["pomcp"]
+        if prow and prow.get(planner) and prow.get("pomcp"):
+            pr, pp = prow[planner], prow["pomcp"]
             ref = f"{pr[0] - pp[0]:+.2f} ({combined_se_units(pr, pp):+.1f} SE)"
         rows.append(f"| {label} | {n} | {eps or '?'} | {r[0] - p[0]:+.2f} | "
                     f"{combined_se_units(r, p):+.1f} | {ref} |")
     if not rows:
         return []
-    return ["", "RAGE \u2212 POMCP at the largest budget both planners ran, in combined "
-            "standard errors, (mean_RAGE \u2212 mean_POMCP) / sqrt(SE_RAGE\u00b2 + "
+    name = PLANNER_LABELS[planner]
+    return ["", f"{name} \u2212 POMCP at the largest budget both planners ran, in combined "
+            f"standard errors, (mean_{name} \u2212 mean_POMCP) / sqrt(SE_{name}\u00b2 + "
             "SE_POMCP\u00b2); the paper's from its Table 1.", "",
-            "| Problem | sims | episodes (POMCP/RAGE) | RAGE \u2212 POMCP | in SE | paper |",
+            f"| Problem | sims | episodes (POMCP/{name}) | {name} \u2212 POMCP | in SE | paper |",
             "|---|---|---|---|---|---|", *rows]
 
 

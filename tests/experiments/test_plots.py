@@ -102,12 +102,19 @@ def test_make_all_writes_figures_and_table(results):
     # RAGE - POMCP in combined SE, by hand: low at 256 sims, RAGE -15 + 3 = -12 +- 0.8,
     # POMCP -30 + 3 = -27 +- 1: +15 / sqrt(0.8^2 + 1^2) = +11.7; the paper's Table 1
     # low: (-9.131 + 21.52) / sqrt(0.689^2 + 1.462^2) = +7.7
-    diff = [ln for ln in lines if ln.startswith("| Maintenance, Low | 256 |")]
+    # the rows of the RAGE - POMCP table come before those of the PGS - POMCP table
+    pgs_at = lines.index(next(ln for ln in lines if "PGS \u2212 POMCP |" in ln))
+    diff = [ln for ln in lines[:pgs_at] if ln.startswith("| Maintenance, Low | 256 |")]
     assert len(diff) == 1, text
     cols = [c.strip() for c in diff[0].split("|")[1:-1]]
     assert cols[2:5] == ["100/100", "+15.00", "+11.7"]
     if PAPER:
         assert cols[5] == "+12.39 (+7.7 SE)"
+    # PGS - POMCP likewise, where PGS ran: low at 64 sims, -20 +- 1 against -29 +- 1:
+    # +9 / sqrt(2) = +6.4; the only PGS curve, so the only row
+    pgs_rows = [ln for ln in lines[pgs_at:] if ln.startswith("| Maintenance")]
+    assert [[c.strip() for c in ln.split("|")[1:-1]][:5] for ln in pgs_rows] == [
+        ["Maintenance, Low", "64", "100/100", "+9.00", "+6.4"]]
 
 
 def test_combined_se_units_by_hand():
