@@ -285,3 +285,24 @@ def test_each_figure_title_counts_its_own_cells(tmp_path, monkeypatch):
     assert titles == {"fig1_maintenance.png": "episodes 100, seed 0",
                       "fig3_assembly.png": "episodes 16, seed 0"}
     assert "episodes 16/100" in open(os.path.join(tmp_path, "table1.md")).read()
+
+
+def test_differences_script_by_hand(tmp_path):
+    """scripts/differences.py: every planner against POMCP at every budget both ran, in
+    combined SE, with the episode counts; --sims keeps the budgets asked for."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "differences", os.path.join(REPO, "scripts", "differences.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    fake_cell(tmp_path, "hotel", "p85", "pomcp", 64, -30.0, 1.0)
+    fake_cell(tmp_path, "hotel", "p85", "pomcp", 128, -28.0, 1.0)
+    fake_cell(tmp_path, "hotel", "p85", "pgs", 64, -10.0, 1.0, episodes=50)
+    fake_cell(tmp_path, "hotel", "p85", "rage", 128, -40.0, 2.0)
+    fake_cell(tmp_path, "hotel", "p85", "rage", 256, -40.0, 2.0)       # no POMCP there
+    got = mod.rows(plots.load_results(str(tmp_path)))
+    assert [r[:6] for r in got] == [("hotel", "p85", 64, "pgs", 100, 50),
+                                    ("hotel", "p85", 128, "rage", 100, 100)]
+    assert got[0][6:] == pytest.approx((20.0, 20.0 / 2 ** 0.5))
+    assert got[1][6:] == pytest.approx((-12.0, -12.0 / 5 ** 0.5))
+    assert [r[2] for r in mod.rows(plots.load_results(str(tmp_path)), {128})] == [128]
