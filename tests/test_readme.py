@@ -150,7 +150,7 @@ def test_readme_table1_is_the_one_the_committed_cells_give():
     assert _table_blocks(fresh) == _table_blocks(committed)
     readme = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
     tables = _table_blocks(committed)
-    assert len(tables) == 2
+    assert len(tables) == 3          # Table 1, RAGE - POMCP, PGS - POMCP
     for table in tables:
         assert "\n".join(table) in "\n".join(
             "\n".join(b) for b in _table_blocks(readme)), table[0]
