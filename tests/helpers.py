@@ -9,6 +9,47 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def random_play_states(domain, params, n, steps, every, seed=0):
+    """States of random play: n walks of uniformly random actions (an episode that ends
+    restarts from a fresh initial state), every ``every``-th step of each, so the
+    evidence a domain keeps in its state varies. int32[n * steps // every, S]"""
+    from airec_jax import rng
+    step = jax.vmap(domain.step, in_axes=(0, 0, 0, None))
+    init = jax.vmap(domain.init_state, in_axes=(0, None))
+
+    @jax.jit
+    def walk(key):
+        key = rng.wrap("threefry", key)
+        s = init(jax.random.split(key, n), params)
+
+        def body(s, k):
+            k_a, k_s, k_r = jax.random.split(k, 3)
+            a = jax.random.randint(k_a, (n,), 0, domain.num_actions)
+            s2, _, _, done = step(jax.random.split(k_s, n), s, a, params)
+            s2 = jnp.where(done[:, None], init(jax.random.split(k_r, n), params), s2)
+            return s2, s2
+        _, seen = jax.lax.scan(body, s, jax.random.split(jax.random.fold_in(key, 1), steps))
+        return seen[::every].reshape(-1, s.shape[-1])
+    return walk(jax.random.PRNGKey(seed))
+
+
+def assert_lookahead_is_the_default(domain, params, states, seed=5):
+    """``domain.pgs_lookahead`` equals the protocol's default (``Domain.pgs_lookahead``:
+    a copy stepped per action, the same keys) bit for bit on every state, under every
+    planner generator. Returns the default's scores (the last generator's)."""
+    from airec_jax import rng
+    from airec_jax.model.domain import Domain
+    raw = jax.random.split(jax.random.PRNGKey(seed), states.shape[0])
+    for gen in rng.ROUNDS:
+        def both(k, s, gen=gen):
+            k = rng.wrap(gen, k)
+            return (domain.pgs_lookahead(k, s, params),
+                    Domain.pgs_lookahead(domain, k, s, params))
+        fast, slow = jax.jit(jax.vmap(both))(raw, states)
+        np.testing.assert_array_equal(np.asarray(fast), np.asarray(slow), err_msg=gen)
+    return np.asarray(slow)
+
+
 def random_policy_returns(domain, params, n, seed=0, steps=100):
     """Discounted returns and terminal flags of the uniformly random robot policy."""
     def episode(key):

@@ -12,6 +12,7 @@ import pytest
 from airec_jax.model import registry
 from airec_jax.model.domain import check_domain
 from domains import hotel as H
+from tests.helpers import assert_lookahead_is_the_default, random_play_states
 
 D = H.Hotel()
 SAMPLES = 20_000
@@ -211,44 +212,14 @@ def test_accuracy_half_carries_no_information():
     assert horizon(D.discount) == 458
 
 
-def _played_states(params, n=4096, steps=60, seed=0):
-    """States of random play (random actions, episodes restarting when they end): every
-    10th step of n walks, so evidence counts, completed hotels and needed parts vary."""
-    from airec_jax import rng
-    step = jax.vmap(D.step, in_axes=(0, 0, 0, None))
-    init = jax.vmap(D.init_state, in_axes=(0, None))
-
-    @jax.jit
-    def walk(key):
-        key = rng.wrap("threefry", key)
-        s = init(jax.random.split(key, n), params)
-
-        def body(s, k):
-            k_a, k_s, k_r = jax.random.split(k, 3)
-            a = jax.random.randint(k_a, (n,), 0, D.num_actions)
-            s2, _, _, done = step(jax.random.split(k_s, n), s, a, params)
-            s2 = jnp.where(done[:, None], init(jax.random.split(k_r, n), params), s2)
-            return s2, s2
-        _, seen = jax.lax.scan(body, s, jax.random.split(jax.random.fold_in(key, 1), steps))
-        return seen[::10].reshape(-1, s.shape[-1])
-    return walk(jax.random.PRNGKey(seed))
-
-
 @pytest.mark.parametrize("setting", ["p50", "p85", "default"])
 def test_lookahead_is_the_protocol_default_bit_for_bit(setting):
     """Hotel.pgs_lookahead scores every action exactly as the protocol's default (a copy
     stepped per action, the same keys), under both planner generators: committed PGS and
     RAGE results do not change with it."""
-    from airec_jax import rng
-    from airec_jax.model.domain import Domain
     spec = registry.get("hotel", setting)
     p = D.make_params(**spec.params)
-    states = _played_states(p)
+    # every 10th step of 4096 walks: evidence counts, completed hotels, needed parts
+    states = random_play_states(D, p, n=4096, steps=60, every=10)
     assert int(jnp.sum(states[:, H.COMPLETE])) > 0 and int(jnp.sum(states[:, H.DT] != 0)) > 0
-    raw = jax.random.split(jax.random.PRNGKey(5), states.shape[0])
-    for gen in rng.ROUNDS:
-        def both(k, s, gen=gen):
-            k = rng.wrap(gen, k)
-            return D.pgs_lookahead(k, s, p), Domain.pgs_lookahead(D, k, s, p)
-        fast, slow = jax.jit(jax.vmap(both))(raw, states)
-        np.testing.assert_array_equal(np.asarray(fast), np.asarray(slow), err_msg=gen)
+    assert_lookahead_is_the_default(D, p, states)

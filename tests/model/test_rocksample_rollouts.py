@@ -15,7 +15,8 @@ from domains.rocksample import (CHECK0, COLLECTED_BAD, COLLECTED_GOOD, COUNT, EA
                                 LOGODDS_HALF_ENTROPY, MEASURED, OBS_BAD, OBS_GOOD, Q0,
                                 SAMPLE, X, Y, RockSample, check_efficiency)
 from domains.tiger import Tiger
-from tests.helpers import airec_in_process, assert_one_line_cli_error
+from tests.helpers import (airec_in_process, assert_lookahead_is_the_default,
+                           assert_one_line_cli_error, random_play_states)
 
 RS = RockSample(7, 8)
 P = RS.make_params()
@@ -286,49 +287,19 @@ def test_sweep_rollout_key_names_cells_and_keeps_old_names():
                                            "sims": [16], "options": {"rollout": "preferred"}}]})
 
 
-def _played_states(n=2048, steps=60, seed=0):
-    """States of random play (random actions, episodes restarting when they end): every
-    5th step of n walks, so rocks are sampled, checked from near and far, and some
-    read from distance 0 (logodds +-inf)."""
-    from airec_jax import rng
-    step = jax.vmap(RS.step, in_axes=(0, 0, 0, None))
-    init = jax.vmap(RS.init_state, in_axes=(0, None))
-
-    @jax.jit
-    def walk(key):
-        key = rng.wrap("threefry", key)
-        s = init(jax.random.split(key, n), P)
-
-        def body(s, k):
-            k_a, k_s, k_r = jax.random.split(k, 3)
-            a = jax.random.randint(k_a, (n,), 0, RS.num_actions)
-            s2, _, _, done = step(jax.random.split(k_s, n), s, a, P)
-            s2 = jnp.where(done[:, None], init(jax.random.split(k_r, n), P), s2)
-            return s2, s2
-        _, seen = jax.lax.scan(body, s, jax.random.split(jax.random.fold_in(key, 1), steps))
-        return seen[::5].reshape(-1, s.shape[-1])
-    return walk(jax.random.PRNGKey(seed))
-
-
 def test_lookahead_is_the_protocol_default_bit_for_bit():
     """RockSample.pgs_lookahead scores every action exactly as the protocol's default (a
     copy stepped per action, the same keys), under both planner generators, on states
     with sampled rocks, uncertain and certain readings and perfect ones (+-inf): the
     committed PGS and RAGE results do not change with it."""
-    from airec_jax import rng
-    from airec_jax.model.domain import Domain
-    states = _played_states()
+    # every 5th step of 2048 walks: sampled rocks, checks from near and far, some from
+    # distance 0 (logodds +-inf)
+    states = random_play_states(RS, P, n=2048, steps=60, every=5)
     ev = jax.vmap(RS.evidence)(states)
     assert int(jnp.sum(ev["collected"] == COLLECTED_GOOD)) > 0
     assert int(jnp.sum(ev["collected"] == COLLECTED_BAD)) > 0
     assert int(jnp.sum(jnp.isinf(ev["logodds"]))) > 0
     assert int(jnp.sum((ev["measured"] > 0)
                        & (jnp.abs(ev["logodds"]) < LOGODDS_HALF_ENTROPY))) > 0
-    raw = jax.random.split(jax.random.PRNGKey(5), states.shape[0])
-    for gen in rng.ROUNDS:
-        def both(k, s, gen=gen):
-            k = rng.wrap(gen, k)
-            return RS.pgs_lookahead(k, s, P), Domain.pgs_lookahead(RS, k, s, P)
-        fast, slow = jax.jit(jax.vmap(both))(raw, states)
-        assert len(set(np.unique(np.asarray(slow)))) >= 3
-        np.testing.assert_array_equal(np.asarray(fast), np.asarray(slow), err_msg=gen)
+    scores = assert_lookahead_is_the_default(RS, P, states)
+    assert len(np.unique(scores)) >= 3
