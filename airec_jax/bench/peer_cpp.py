@@ -59,15 +59,16 @@ Patches (small exact text substitutions on the cached copy; a missing anchor is 
   Drop those two entries, which the revision never reads: bring black and yellow are always
   allowed, as in our model (docs/hotel.md#ire). POMCP and PGS do not use the table.
 * ``seed`` and ``seed_main``: a stream offset c from the environment (``AIREC_CPP_SEED``;
-  unset or 0: the published stream). Some problems seed in their constructor
-  (``RandomSeed(0)``: Assembly, the hotel), the others never do and run on ``rand()``'s
-  default stream, which is ``srand(1)``'s (Maintenance's ``incorap_mini``, and
-  RockSample(7,8), whose ``Init_7_8`` skips the ``RandomSeed(0)`` of ``InitGeneral``).
-  So ``RandomSeed(seed)`` (``utils.h``) seeds ``srand(seed + 65536 c)`` and ``main``
-  starts with ``srand(1 + 65536 c)`` when the variable is set (not ``seed + c``: glibc's
-  ``srand`` takes 0 for 1, so chunk 1 would replay a seed-0 problem's stream). A run in chunks (``scripts/peer_cpp.py
-  --cpp-chunk-episodes``) plays chunk c as its own process with ``AIREC_CPP_SEED=c``: chunk
-  0 is the first episodes of the one-stream run, the others are streams of their own.
+  unset or 0: the published stream). Most problems seed in their constructor
+  (``RandomSeed(0)``: Maintenance's ``incorap_mini``, Assembly, the hotel); RockSample's
+  fixed layouts never do (``Init_7_8`` and ``Init_11_11`` skip the ``RandomSeed(0)`` of
+  ``InitGeneral``) and run on ``rand()``'s default stream, which is ``srand(1)``'s. So
+  ``RandomSeed(seed)`` (``utils.h``) seeds ``srand(seed + 65536 c)`` and ``main`` starts
+  with ``srand(1 + 65536 c)`` when the variable is set (not ``seed + c``: glibc's
+  ``srand`` takes 0 for 1, so chunk 1 would replay a seed-0 problem's stream). A run in
+  chunks (``scripts/peer_cpp.py --cpp-chunk-episodes``) plays chunk c as its own process
+  with ``AIREC_CPP_SEED=c``: chunk 0 is the first episodes of the one-stream run, the
+  others are streams of their own.
 * ``steps``: count the simulated steps (``MCTS::SimulateQ``'s tree steps and
   ``MCTS::Rollout``'s rollout steps; not the real steps nor the belief updates) and the
   searches (``SelectAction`` calls of ``experiment.cpp``: one per real step), and print
