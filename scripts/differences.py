@@ -21,8 +21,7 @@ from airec_jax.experiments import plots  # noqa: E402
 def rows(records, sims=None):
     """[(domain, setting, sims, planner, pomcp episodes, its episodes, diff, in SE)]."""
     data = plots.curves(records)
-    eps = {(r["domain"], r["setting"], r["planner"], int(r["sims"])): int(r["episodes"])
-           for r in records if r.get("planner") and r.get("episodes") not in (None, "")}
+    eps = plots.episode_counts(records)
     out = []
     for (domain, setting, planner), pts in sorted(data.items()):
         if planner == "pomcp":

@@ -227,6 +227,8 @@ def main(argv=None):
         except pc.PeerError as e:
             error(str(e))
 
+    # A resumed file's cells that this run does not play stay in it as they were.
+    others = [r for name, r in stopped.items() if name not in {c.name for c in cells}]
     results = []
     work_root = tempfile.mkdtemp(prefix="peer_cpp_")
     for cell in cells:
@@ -234,12 +236,14 @@ def main(argv=None):
         chunks = None
         if args.cpp_chunk_episodes is not None:
             def save(got, cell=cell):
-                write(results + [_cpp_only_result(cell, args, pc.merge_chunks(got), got)])
+                write(others + results
+                      + [_cpp_only_result(cell, args, pc.merge_chunks(got), got)])
+            done = stopped[cell.name]["cpp"]["chunks"] if cell.name in stopped else []
             try:
                 chunks = pc.run_cpp_chunks(info["exe"], cell, args.episodes,
                                            args.cpp_chunk_episodes,
                                            os.path.join(work_root, cell.name), args.cpp_core,
-                                           stopped.get(cell.name, []), save)
+                                           done, save)
             except pc.PeerError as e:
                 error(str(e))
             results.append(_cpp_only_result(cell, args, pc.merge_chunks(chunks), chunks))
@@ -322,7 +326,7 @@ def main(argv=None):
               "fastest of the repeats each)")
 
     if args.json:
-        write(results)
+        write((others if args.cpp_chunk_episodes is not None else []) + results)
         print(f"wrote {args.json}")
     return 0
 

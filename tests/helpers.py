@@ -12,7 +12,7 @@ import numpy as np
 def random_play_states(domain, params, n, steps, every, seed=0):
     """States of random play: n walks of uniformly random actions (an episode that ends
     restarts from a fresh initial state), every ``every``-th step of each, so the
-    evidence a domain keeps in its state varies. int32[n * steps // every, S]"""
+    evidence a domain keeps in its state varies. int32[n * ceil(steps / every), S]"""
     from airec_jax import rng
     step = jax.vmap(domain.step, in_axes=(0, 0, 0, None))
     init = jax.vmap(domain.init_state, in_axes=(0, None))

@@ -540,9 +540,10 @@ def merge_chunks(chunks: list[dict]) -> dict:
 
 
 def stopped_chunks(json_path: str, build_hash: str, episodes: int, chunk: int) -> dict:
-    """{cell name: its finished chunks} of the chunked run that ``json_path`` holds
-    (nothing if the file does not exist). PeerError if it holds another run: another
-    build, episode count or chunk size, or no chunks at all."""
+    """{cell name: its record} of the chunked run that ``json_path`` holds (nothing if the
+    file does not exist); a record's finished chunks are ``record["cpp"]["chunks"]``.
+    PeerError if it holds another run: another build, episode count or chunk size, or no
+    chunks at all."""
     import json
     if not os.path.exists(json_path):
         return {}
@@ -550,7 +551,10 @@ def stopped_chunks(json_path: str, build_hash: str, episodes: int, chunk: int) -
         with open(json_path) as fh:
             doc = json.load(fh)
         mine = (doc["peer"]["source_hash"], doc["episodes"], doc.get("cpp_chunk_episodes"))
-        cells = {r["cell"]: r["cpp"]["chunks"] for r in doc["cells"]}
+        cells = {r["cell"]: r for r in doc["cells"]}
+        for r in cells.values():
+            if not isinstance(r["cpp"]["chunks"], list):
+                raise TypeError("chunks is not a list")
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise PeerError(f"--json {json_path}: not a chunked run's file to resume "
                         f"({type(e).__name__}: {e}); remove it or choose another path") from None
@@ -570,8 +574,13 @@ def run_cpp_chunks(exe: str, cell: Cell, episodes: int, chunk: int, workdir: str
     rerun); after each new chunk ``save(chunks)`` is called, so a run that is stopped
     loses at most the chunk under way. Returns every chunk."""
     sizes = chunk_sizes(episodes, chunk)
-    got = [c["episodes"] for c in done]
-    if got != sizes[:len(got)] or [c["cpp_seed"] for c in done] != list(range(len(done))):
+    try:
+        got = [c["episodes"] for c in done]
+        seeds = [c["cpp_seed"] for c in done]
+    except (KeyError, TypeError):
+        raise PeerError("the stopped run's chunks lack their 'episodes' or 'cpp_seed' "
+                        "(not written by this script?)") from None
+    if got != sizes[:len(got)] or seeds != list(range(len(done))):
         raise PeerError(f"the stopped run's chunks (episodes {got}) are not the first chunks "
                         f"of {episodes} episodes in chunks of {chunk} ({sizes})")
     chunks = list(done)

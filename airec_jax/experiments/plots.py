@@ -79,8 +79,6 @@ def curves(records: list) -> dict:
     """{(domain, setting, planner): [(sims, mean, se), ...] sorted by sims}. A cell of a
     non-default rollout policy or generator is its own series, its planner named with the
     cell-name suffix (``pomcp-preferred``, ``pomcp-threefry13``)."""
-    from airec_jax.experiments.sweep_cells import record_variant
-    from airec_jax.options import variant_suffix
     out = {}
     for r in records:
         try:
@@ -90,9 +88,29 @@ def curves(records: list) -> dict:
             continue
         if not math.isfinite(pt[1]):
             continue
-        planner = r["planner"] + variant_suffix(record_variant(r))
-        out.setdefault((r["domain"], r["setting"], planner), []).append(pt)
+        out.setdefault((r["domain"], r["setting"], series_name(r)), []).append(pt)
     return {k: sorted(v) for k, v in out.items()}
+
+
+def series_name(record: dict) -> str:
+    """The planner name of a record's series in :func:`curves`: the planner, with the
+    cell-name suffix of a non-default rollout policy or generator (``pomcp-preferred``)."""
+    from airec_jax.experiments.sweep_cells import record_variant
+    from airec_jax.options import variant_suffix
+    return record["planner"] + variant_suffix(record_variant(record))
+
+
+def episode_counts(records: list) -> dict:
+    """{(domain, setting, series name, sims): episodes} of the records (the keys of
+    :func:`curves`, so a variant's cells do not overwrite the plain planner's)."""
+    out = {}
+    for r in records:
+        try:
+            out[(r["domain"], r["setting"], series_name(r), int(r["sims"]))] = \
+                int(r["episodes"])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
 
 
 def paper_curve(paper: Optional[dict], domain: str, planner: str, level=None) -> list:
@@ -632,12 +650,5 @@ def table1_of(records: list, paper: Optional[dict], data: Optional[dict] = None,
               meta: Optional[str] = None) -> str:
     """Table 1 (as ``table1.md`` holds it) of the cell records of a results folder
     (:func:`load_results`); ``data`` and ``meta`` are derived from them unless given."""
-    episodes = {}
-    for r in records:
-        try:
-            episodes[(r["domain"], r["setting"], r["planner"], int(r["sims"]))] = \
-                int(r["episodes"])
-        except (KeyError, TypeError, ValueError):
-            continue
     return table1(curves(records) if data is None else data, paper,
-                  _meta(records) if meta is None else meta, episodes)
+                  _meta(records) if meta is None else meta, episode_counts(records))

@@ -1,5 +1,5 @@
 """The state of the lane engine (:mod:`airec_jax.search.lane_search`): per-lane simulation
-state, the batch of trees, the backups pending between two lane steps, and the per-lane
+state, the batch of trees, what a lane step leaves to write into them, and the per-lane
 select and start helpers. Data only; the step, backup and scheduling rules live in
 :mod:`airec_jax.search.lane_step`, :mod:`airec_jax.search.lane_backup` and :mod:`airec_jax.search.lane_search`.
 """
@@ -79,7 +79,9 @@ class Pending:
 @chex.dataclass(frozen=True)
 class LoopState:
     """The carry of the lane search loop: trees, lanes, the depth-1 record [B, N], the
-    IRE tables [B, E] and the pending backups (whose paths are the lanes')."""
+    IRE tables [B, E] and the last step's Pending, of which only the node insertions
+    (slot, key, node) are still to be written (its backups landed in that step; XLA drops
+    the carried fields no iteration reads)."""
     trees: TreeSet
     lanes: Lane
     d1: D1Record

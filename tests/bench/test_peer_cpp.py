@@ -448,6 +448,9 @@ def test_chunked_run_refusals(tmp_path):
     one = pc.run_cpp_chunks(exe, cell, 10, 10, str(tmp_path / "a"), None, [], lambda c: None)
     with pytest.raises(pc.PeerError, match="not the first chunks of 20 episodes in chunks of 5"):
         pc.run_cpp_chunks(exe, cell, 20, 5, str(tmp_path / "b"), None, one, lambda c: None)
+    with pytest.raises(pc.PeerError, match="lack their 'episodes' or 'cpp_seed'"):
+        pc.run_cpp_chunks(exe, cell, 20, 10, str(tmp_path / "c"), None, [{"x": 1}],
+                          lambda c: None)
 
 
 def test_stopped_chunks_reads_only_its_own_run(tmp_path):
@@ -458,7 +461,7 @@ def test_stopped_chunks_reads_only_its_own_run(tmp_path):
            "cells": [{"cell": "rocksample-7x8-pgs-1024", "cpp": {"chunks": [{"x": 1}]}}]}
     path.write_text(json.dumps(doc))
     assert pc.stopped_chunks(str(path), "h1", 100, 10) == {
-        "rocksample-7x8-pgs-1024": [{"x": 1}]}
+        "rocksample-7x8-pgs-1024": doc["cells"][0]}
     for args in (("h2", 100, 10), ("h1", 50, 10), ("h1", 100, 5)):
         with pytest.raises(pc.PeerError, match="holds another run.*remove it"):
             pc.stopped_chunks(str(path), *args)

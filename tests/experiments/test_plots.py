@@ -306,3 +306,18 @@ def test_differences_script_by_hand(tmp_path):
     assert got[0][6:] == pytest.approx((20.0, 20.0 / 2 ** 0.5))
     assert got[1][6:] == pytest.approx((-12.0, -12.0 / 5 ** 0.5))
     assert [r[2] for r in mod.rows(plots.load_results(str(tmp_path)), {128})] == [128]
+    # A variant's cells (preferred rollouts) are their own series with their own counts,
+    # and do not overwrite POMCP's.
+    fake_cell(tmp_path, "hotel", "p85", "pomcp", 512, -20.0, 1.0, episodes=40)
+    plain = os.path.join(tmp_path, "cells", "hotel-p85-pomcp-512.json")
+    rec = json.load(open(plain))
+    os.rename(plain, plain.replace(".json", "-preferred.json"))
+    fake_cell(tmp_path, "hotel", "p85", "pomcp", 512, -30.0, 1.0, episodes=60)
+    fake_cell(tmp_path, "hotel", "p85", "pgs", 512, -10.0, 1.0)
+    pref = dict(rec, rollout="preferred", config={"rollout": "preferred"})
+    write_json_atomic(plain.replace(".json", "-preferred.json"), pref)
+    recs = plots.load_results(str(tmp_path))
+    assert plots.episode_counts(recs)[("hotel", "p85", "pomcp-preferred", 512)] == 40
+    assert plots.episode_counts(recs)[("hotel", "p85", "pomcp", 512)] == 60
+    at512 = [r[3:6] for r in mod.rows(recs, {512})]
+    assert at512 == [("pgs", 60, 100), ("pomcp-preferred", 60, 40)]
