@@ -176,3 +176,37 @@ def test_readme_assembly_curve_table_is_the_committed_cells_and_the_papers():
                             f"{rec['discounted_return_se']:.2f}"), (planner, sims)
             point = next(p for p in paper[planner] if p["sims"] == int(sims))
             assert theirs == f"{point['mean']:.2f} ± {point['se']:.2f}", (planner, sims)
+
+
+def test_readme_hotel_finding_is_the_committed_cells():
+    """The README's hotel finding: its ranges of PGS - POMCP and RAGE - POMCP in combined
+    SE (1024 and 4096 sims, every perceive level) are the committed cells' (100 episodes
+    each), and POMCP and PGS at 1024 agree with the C++ run here within 2.5 SE."""
+    import importlib.util
+    from airec_jax.experiments import plots
+    spec = importlib.util.spec_from_file_location(
+        "differences", os.path.join(REPO, "scripts", "differences.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    readme = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
+    text = " ".join(readme[readme.index("* The insect hotel, the authors' ECMR study"):]
+                    .split("\n\n")[0].split())
+    m = re.search(r"\+([\d.]+) to \+([\d.]+) combined SE at 1024 and 4096", text)
+    r = re.search(r"\u2212([\d.]+) to \u2212([\d.]+) SE against POMCP", text)
+    rows = mod.rows(plots.load_results(os.path.join(REPO, "results", "hotel")), {1024, 4096})
+    assert len(rows) == 16 and all(row[4] == row[5] == 100 for row in rows)
+    pgs = [row[7] for row in rows if row[3] == "pgs"]
+    rage = [row[7] for row in rows if row[3] == "rage"]
+    assert (float(m.group(1)), float(m.group(2))) == (round(min(pgs), 1), round(max(pgs), 1))
+    assert (-float(r.group(1)), -float(r.group(2))) == (round(max(rage), 1),
+                                                        round(min(rage), 1))
+    assert "within 2.5 combined SE" in text
+    for setting in ("p50", "p85"):
+        doc = json.load(open(os.path.join(REPO, "results", "hotel",
+                                          f"peer_cpp_{setting}.json")))
+        assert {c["planner"] for c in doc["cells"]} == {"pomcp", "pgs"}
+        for c in doc["cells"]:
+            ours = (c["ours"]["discounted_return_mean"], c["ours"]["discounted_return_se"])
+            cpp = (c["cpp"]["discounted_return_mean"], c["cpp"]["discounted_return_se"])
+            assert len(c["ours"]["episode_returns"]) == len(c["cpp"]["episode_returns"]) == 100
+            assert abs(plots.combined_se_units(ours, cpp)) < 2.5
