@@ -2,7 +2,7 @@
 """The table of results/rocksample/README.md: RockSample(7,8) per planner, rollout policy
 and budget, ours beside the authors' C++ planner and Silver & Veness's published figure.
 
-  python3 scripts/rocksample_table.py [--root results]
+  python3 scripts/rocksample_table.py [--root results] [--write-readme]
 
 Ours: the sweep cells of results/rocksample/pomcp (configs/rocksample_rollouts.toml),
 results/rocksample/relevance (configs/rocksample_relevance.toml) and the uniform POMCP
@@ -15,6 +15,7 @@ import argparse
 import glob
 import json
 import os
+import sys
 
 SILVER_VENESS = "20.71 ± 0.21"
 ROWS = (("pomcp", "uniform", "POMCP, uniform rollouts", "1"),
@@ -58,16 +59,12 @@ def cpp(root):
     return out
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--root", default=os.path.join(os.path.dirname(
-        os.path.dirname(os.path.abspath(__file__))), "results"))
-    args = ap.parse_args()
-    o, c = ours(args.root), cpp(args.root)
+def table(root) -> list:
+    """The table's lines (header, rule, one row per planner, rollout and budget run)."""
+    o, c = ours(root), cpp(root)
     budgets = sorted({k[2] for k in list(o) + list(c)})
-    print("| planner | sims | ours | C++ (rolloutKnowledge) | ours s | C++ s |")
-    print("|---|---|---|---|---|---|")
+    lines = ["| planner | sims | ours | C++ (rolloutKnowledge) | ours s | C++ s |",
+             "|---|---|---|---|---|---|"]
     for planner, rollout, label, know in ROWS:
         for sims in budgets:
             a, b = o.get((planner, rollout, sims)), c.get((planner, rollout, sims))
@@ -75,9 +72,51 @@ def main():
                 continue
             cells = [a[0] if a else "", f"{b[0]} ({know})" if b else "",
                      f"{a[1]:.0f}" if a else "", f"{b[1]:.0f}" if b else ""]
-            print(f"| {label} | {sims} | " + " | ".join(cells) + " |")
+            lines.append(f"| {label} | {sims} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def replace_table(text: str, lines: list) -> str:
+    """``text`` (a README) with its table that starts with the same header line replaced
+    by ``lines``; ValueError if it has none."""
+    rows = text.split("\n")
+    try:
+        i = rows.index(lines[0])
+    except ValueError:
+        raise ValueError(f"no table starting with {lines[0]!r}") from None
+    j = i
+    while j < len(rows) and rows[j].startswith("|"):
+        j += 1
+    return "\n".join(rows[:i] + lines + rows[j:])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--root", default=os.path.join(os.path.dirname(
+        os.path.dirname(os.path.abspath(__file__))), "results"))
+    ap.add_argument("--write-readme", action="store_true",
+                    help="replace the table of ROOT/rocksample/README.md in place "
+                         "instead of printing it")
+    args = ap.parse_args()
+    lines = table(args.root)
+    if args.write_readme:
+        path = os.path.join(args.root, "rocksample", "README.md")
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        try:
+            text = replace_table(text, lines)
+        except ValueError as e:
+            print(f"rocksample_table: error: {path}: {e}", file=sys.stderr)
+            return 2
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        print(f"wrote {path}")
+        return 0
+    print("\n".join(lines))
     print(f"\nSilver & Veness (2010), POMCP with preferred actions: {SILVER_VENESS}.")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

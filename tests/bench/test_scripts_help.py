@@ -26,3 +26,28 @@ def test_script_help_exits_zero(path):
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage:" in proc.stdout
+
+
+def test_rocksample_table_writes_its_readme_table_in_place(tmp_path):
+    """scripts/rocksample_table.py --write-readme replaces the README's table (the rows
+    after its header) and nothing else; a README without the table is a one-line error."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "rocksample_table", os.path.join(ROOT, "scripts", "rocksample_table.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    head = "| planner | sims | ours | C++ (rolloutKnowledge) | ours s | C++ s |"
+    text = f"intro\n\n{head}\n|---|\n| old | row |\n\nafter\n"
+    new = [head, "|---|---|", "| new | 1 |", "| new | 2 |"]
+    assert mod.replace_table(text, new) == (
+        f"intro\n\n{head}\n|---|---|\n| new | 1 |\n| new | 2 |\n\nafter\n")
+    readme = tmp_path / "rocksample" / "README.md"
+    readme.parent.mkdir()
+    readme.write_text("no table here\n")
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "rocksample_table.py"),
+                           "--root", str(tmp_path), "--write-readme"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("rocksample_table: error:")
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert readme.read_text() == "no table here\n"
