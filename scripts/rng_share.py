@@ -71,8 +71,10 @@ def main():
         for rounds in (20, args.rounds):
             cmd = [sys.executable, os.path.abspath(__file__), "--child-rounds", str(rounds),
                    "--cells", args.cells, "--episodes", str(args.episodes), "--clock",
-                   args.clock, "--repeats", "2", "--phases", "", "--no-plan-latency"]
-            # (--repeats 2 here: step_cost's own fastest of two, inside each child)
+                   args.clock, "--repeats", "2", "--phases", "", "--no-plan-latency", *rest]
+            # (--repeats 2 here: step_cost's own fastest of two, inside each child; the
+            # arguments this parser does not know, e.g. --rollout preferred, are
+            # step_cost's: a run that dropped them timed another cell)
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 sys.exit(f"rng_share: step_cost failed ({rounds} rounds): "

@@ -3,7 +3,9 @@
 ours split by phase.
 
 For each cell (default: Maintenance medium POMCP and RAGE at 1024 sims, Assembly POMCP
-and RAGE at 8192) it
+and RAGE at 8192; also the hotel p85 and RockSample(7,8) at 1024, and with ``--rollout
+preferred`` the POMCP cells with preferred-action rollouts, the C++'s
+``--rolloutKnowledge 2``) it
 
 1. counts the simulated steps (tree steps + rollout steps) of our episodes, exactly: the
    sequential reference search (which equals the lane engine bit for bit) replayed on
@@ -57,10 +59,13 @@ from airec_jax.search import phases  # noqa: E402
 from airec_jax.xla import xla_options  # noqa: E402
 
 DEFAULT_CELLS = ("maintenance-pomcp", "maintenance-rage", "assembly-pomcp", "assembly-rage")
-SIMS = {"maintenance": 1024, "assembly": 8192, "hotel": 1024}
-# The hotel at the ECMR study's most accurate perception run here (insectHotel8.prob).
-SETTING = {"maintenance": "medium", "assembly": "default", "hotel": "p85"}
-EPISODES = {"maintenance": 20, "assembly": 5, "hotel": 5}     # about 10 s per run and cell
+SIMS = {"maintenance": 1024, "assembly": 8192, "hotel": 1024, "rocksample": 1024}
+# The hotel at the ECMR study's most accurate perception run here (insectHotel8.prob);
+# RockSample(7,8), issue #29's problem.
+SETTING = {"maintenance": "medium", "assembly": "default", "hotel": "p85",
+           "rocksample": "7x8"}
+# About 10 s per run and cell (RockSample PGS: about 10 s for its 2 episodes).
+EPISODES = {"maintenance": 20, "assembly": 5, "hotel": 5, "rocksample": 2}
 
 
 # ------------------------------------------------------------------ counting the steps
@@ -100,22 +105,25 @@ def fastest(compiled, keys, params, knobs, repeats, warm=True, clock="wall"):
     return min(times), out
 
 
-def cell_args(domain, planner, episodes, rng="threefry"):
+def cell_args(domain, planner, episodes, rng="threefry", rollout="uniform"):
     ap = Parser(prog="step_cost")
     add_cell_args(ap)
+    # --rollout is POMCP's (PGS and RAGE roll out with PGS).
     return ap.parse_args(["--domain", domain, "--setting", SETTING[domain], "--planner",
                           planner, "--sims", str(SIMS[domain]), "--episodes", str(episodes),
-                          "--rng", rng])
+                          "--rng", rng]
+                         + (["--rollout", rollout] if planner == "pomcp" else []))
 
 
 def measure_cell(name, args, cpp_exe):
     domain, planner = name.split("-")
     episodes = args.episodes or EPISODES[domain]
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(
-        cell_args(domain, planner, episodes, args.rng))
+        cell_args(domain, planner, episodes, args.rng, args.rollout))
     from airec_jax.search import capacity
     N = int(capacity.sims(cfg, knobs))
-    row = {"cell": f"{domain}-{SETTING[domain]}-{planner}-{N}", "episodes": episodes,
+    rollout = f"-{args.rollout}" if planner == "pomcp" and args.rollout != "uniform" else ""
+    row = {"cell": f"{domain}-{SETTING[domain]}-{planner}-{N}{rollout}", "episodes": episodes,
            "lanes": lanes}
 
     t0 = time.perf_counter()
@@ -162,7 +170,8 @@ def measure_cell(name, args, cpp_exe):
     row["phase_doubled_seconds"] = split
 
     if cpp_exe:
-        cell = pc.parse_cells(f"{domain}-{planner}", sims=N, setting=SETTING[domain])[0]
+        cell = pc.parse_cells(f"{domain}-{planner}", sims=N, setting=SETTING[domain],
+                              rollout=args.rollout)[0]
         walls, cpp = [], None
         for i in range(args.repeats):
             cpp = pc.run_cpp(cpp_exe, cell, episodes,
@@ -238,7 +247,8 @@ def main():
     ap = Parser(prog="step_cost", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cells", default=",".join(DEFAULT_CELLS),
-                    help="comma list of DOMAIN-PLANNER (maintenance|assembly|hotel, pomcp|pgs|rage)")
+                    help="comma list of DOMAIN-PLANNER (maintenance|assembly|hotel|"
+                         "rocksample, pomcp|pgs|rage)")
     ap.add_argument("--episodes", type=int_arg("episodes", 1), default=None,
                     help="episodes per cell (seed 0), ours and the C++'s (default: "
                          f"{', '.join(f'{d} {n}' for d, n in EPISODES.items())})")
@@ -248,6 +258,7 @@ def main():
                          "seconds (ours and the C++'s alike; for a core shared with other "
                          "work)")
     add_option_arg(ap, "rng")
+    add_option_arg(ap, "rollout")
     ap.add_argument("--phases", default=",".join(phases.PHASES),
                     help=f"comma list of phases to double ({', '.join(phases.PHASES)}); "
                          "empty: none")
@@ -267,6 +278,8 @@ def main():
         if d not in SIMS or p not in ("pomcp", "pgs", "rage"):
             ap.error(f"--cells: {c!r} is not DOMAIN-PLANNER with DOMAIN in "
                      f"{', '.join(SIMS)} and PLANNER in pomcp, pgs, rage")
+    if args.rollout not in pc.ROLLOUTS:
+        ap.error(f"--rollout must be one of {', '.join(pc.ROLLOUTS)}; got {args.rollout!r}")
     args.phases = [p for p in args.phases.split(",") if p]
     bad = sorted(set(args.phases) - set(phases.PHASES))
     if bad:

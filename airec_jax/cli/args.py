@@ -93,16 +93,19 @@ def add_planner_args(p):
 
 
 def add_cell_args(p, sims=None, episodes=None):
-    """--domain (default maintenance), --setting, --planner, --sims, --episodes, --rng and
-    --rollout-burst (a schedule: with one simulation per tree at a time, the same
-    episodes at every value) for the measurement scripts, validated by the option table
-    (defaults: ``sims``, ``episodes`` or the table's)."""
+    """--domain (default maintenance), --setting, --planner, --sims, --episodes, --rng,
+    --rollout (POMCP's uniform or preferred rollouts) and --rollout-burst (a schedule:
+    with one simulation per tree at a time, the same episodes at every value) for the
+    measurement scripts, validated by the option table (defaults: ``sims``, ``episodes``
+    or the table's). ``--rollout`` is spelled out here, not left to argparse's prefix
+    match: without it ``--rollout preferred`` read as ``--rollout-burst preferred``."""
     p.add_argument("--domain", default="maintenance")
     p.add_argument("--setting", default=None)
     add_option_arg(p, "planner")
     add_option_arg(p, "sims", **({} if sims is None else {"default": sims}))
     add_option_arg(p, "episodes", **({} if episodes is None else {"default": episodes}))
     add_option_arg(p, "rng")
+    add_option_arg(p, "rollout")
     add_option_arg(p, "rollout_burst")
 
 
@@ -111,7 +114,7 @@ def build_cell(args, **options):
     name or value is one line and exit 2."""
     from airec_jax.config import ConfigError
     from airec_jax.play.runner import build
-    for name in ("rng", "rollout_burst"):
+    for name in ("rng", "rollout", "rollout_burst"):
         if getattr(args, name, None) is not None:
             options.setdefault(name, getattr(args, name))
     try:

@@ -15,6 +15,18 @@ def test_bad_rounds_is_a_usage_error():
     assert "--rounds must be in 1..19, got 20" in res.stderr
 
 
+def test_step_costs_arguments_reach_step_cost():
+    """What rng_share does not know is step_cost's (``--rollout preferred``, ``--rng``):
+    handed on to every timed child, so a bad one is step_cost's one-line error (the
+    parent once dropped them and timed the default cell instead)."""
+    res = subprocess.run([sys.executable, SCRIPT, "--cells", "rocksample-pomcp", "--rollout",
+                          "sideways"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1, res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert "step_cost failed (20 rounds)" in last
+    assert "--rollout must be one of uniform, preferred; got 'sideways'" in last
+
+
 def test_the_cut_changes_the_planners_stream_and_only_that():
     code = (
         "import runpy, jax, numpy as np\n"

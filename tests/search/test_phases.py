@@ -23,6 +23,24 @@ def _batch(planner):
     return bucket_batch(args)
 
 
+def test_cell_args_take_the_rollout():
+    """The measurement scripts' cell (add_cell_args, bucket_batch) plays POMCP with
+    preferred rollouts on ``--rollout preferred``: argparse's prefix match once read it as
+    ``--rollout-burst preferred``, so no script could measure issue #29's RockSample
+    cells. A bad value is the option table's one-line error, exit 2."""
+    ap = Parser(prog="t")
+    add_cell_args(ap)
+    base = ["--domain", "rocksample", "--sims", "16", "--episodes", "1"]
+    args = ap.parse_args(base + ["--rollout", "preferred", "--rollout-burst", "2"])
+    _, cfg, *_ = bucket_batch(args)
+    assert (cfg.rollout, cfg.burst(None)) == ("preferred", 2)
+    _, cfg, *_ = bucket_batch(ap.parse_args(base))
+    assert cfg.rollout == "uniform"
+    with pytest.raises(SystemExit) as e:
+        bucket_batch(ap.parse_args(base + ["--rollout", "sideways"]))
+    assert e.value.code == 2
+
+
 def _run(batch, doubled=()):
     dom, cfg, knobs, keys, params, lanes, group = batch
     phases.set_doubled(doubled)
@@ -64,6 +82,7 @@ def test_doubled_phases_keep_every_episode(planner, doubled):
 @pytest.mark.parametrize("args, words", [
     (["--cells", "tiger-pomcp"], ["--cells", "maintenance, assembly"]),
     (["--latency-parallel", "0,8"], ["--latency-parallel", "1..32"]),
+    (["--rollout", "sideways"], ["--rollout", "uniform, preferred", "'sideways'"]),
 ])
 def test_step_cost_bad_input_is_one_line(args, words):
     res = subprocess.run([sys.executable, "scripts/step_cost.py", *args],
