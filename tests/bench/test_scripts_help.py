@@ -51,3 +51,19 @@ def test_rocksample_table_writes_its_readme_table_in_place(tmp_path):
     assert proc.stderr.strip().startswith("rocksample_table: error:")
     assert len(proc.stderr.strip().splitlines()) == 1
     assert readme.read_text() == "no table here\n"
+
+
+def test_committed_rocksample_table_is_the_committed_cells():
+    """results/rocksample/README.md shows the table its committed cells give (every row,
+    every figure): a cell committed without `rocksample_table.py --write-readme` fails."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "rocksample_table", os.path.join(ROOT, "scripts", "rocksample_table.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    results = os.path.join(ROOT, "results")
+    lines = mod.table(results)
+    with open(os.path.join(results, "rocksample", "README.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    assert mod.replace_table(text, lines) == text
+    assert len(lines) > 2 + 6      # header, rule and the rows of every planner run
