@@ -210,3 +210,18 @@ def test_readme_hotel_finding_is_the_committed_cells():
             cpp = (c["cpp"]["discounted_return_mean"], c["cpp"]["discounted_return_se"])
             assert len(c["ours"]["episode_returns"]) == len(c["cpp"]["episode_returns"]) == 100
             assert abs(plots.combined_se_units(ours, cpp)) < 2.5
+
+
+def test_readme_rocksample_cost_is_the_committed_run():
+    """The README's RockSample cost figures (ours / C++ per simulated step) are the
+    committed step_cost run's, cell by cell."""
+    readme = " ".join(open(os.path.join(REPO, "README.md"), encoding="utf-8").read().split())
+    m = re.search(r"`results/bench/step_cost_rocksample_ebaf0a2.json`\) ([\d.]+) for POMCP "
+                  r"with preferred rollouts and ([\d.]+) for PGS", readme)
+    assert m, "the RockSample cost sentence is gone from the README"
+    doc = json.load(open(os.path.join(REPO, "results", "bench",
+                                      "step_cost_rocksample_ebaf0a2.json")))
+    ratio = {r["cell"]: r["ours_ns_per_step"] / r["cpp_ns_per_step"] for r in doc["rows"]}
+    assert (float(m.group(1)), float(m.group(2))) == (
+        round(ratio["rocksample-7x8-pomcp-1024-preferred"], 2),
+        round(ratio["rocksample-7x8-pgs-1024"], 2))
