@@ -56,7 +56,7 @@ from airec_jax.experiments.sweep_cells import (CSV_COLUMNS, CSV_EXTRA_COLUMNS,  
                                    classify, collect, config_hash, describe_differences,
                                    merge_parts, order_cells, read_cell_file,
                                    read_summary_csv, schema_of, write_summary_csv)
-from airec_jax.experiments.sweep_chunks import CellRun, Estimator
+from airec_jax.experiments.sweep_chunks import CellRun, CompileClock, Estimator
 from airec_jax.experiments.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
                                     config_cells, load_config, parse_config, prepare,
                                     validate_cells)
@@ -169,6 +169,16 @@ def _provenance(out, command, config, cells):
 def batch_note(rec) -> str:
     n = int(rec.get("batch_cells", 1))
     return f"batch of {n} cells: " if n > 1 else ""
+
+
+def eta_text(est: Estimator, clock: CompileClock, runs) -> str:
+    """The sweep's ETA: the run time left plus the compilation left, or, before any batch
+    has compiled, the run time and the compilations still to come."""
+    run, compiling = est.remaining(runs), clock.remaining()
+    if compiling is None:
+        n = clock.waiting()
+        return f"{_fmt_seconds(run)} of run time + {n} compilation{'s' if n > 1 else ''}"
+    return _fmt_seconds(run + compiling)
 
 
 def _fmt_seconds(s):
@@ -322,9 +332,11 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
             return results
         est = Estimator(collect(out))
         left = sum(r.left for r in runs)
-        log(f"running {len(runs)} of {len(cells)} cell(s) into {out}: {left} episodes "
-            f"to play, ETA {_fmt_seconds(est.remaining(runs))} of run time")
         groups = executor_groups(executor, runs)
+        clock = CompileClock(groups)
+        log(f"running {len(runs)} of {len(cells)} cell(s) into {out}: {left} episodes "
+            f"to play, ETA {eta_text(est, clock, runs)} (a compilation takes seconds to "
+            f"a minute on a CPU; the compilation cache keeps it for the next run)")
         by_name = {r.name: r for r in runs}
         total = sum(c.episodes for c in cells)
         bar = tqdm(total=total, initial=total - left, unit="ep", disable=not progress,
@@ -344,7 +356,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                         if live:
                             k = est.chunk_episodes(live, chunk_episodes)
                             chunks += [r.next_chunk(k) for r in live]
-                    bar.set_postfix_str(f"ETA {_fmt_seconds(est.remaining(runs))}, "
+                    bar.set_postfix_str(f"ETA {eta_text(est, clock, runs)}, "
                                         f"next {chunks[0].name}", refresh=True)
                     stream = executor.imap(chunks) if hasattr(executor, "imap") \
                         else _sequential(executor, chunks)
@@ -379,6 +391,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                           f"are kept")
                                 continue
                             est.add(rec)
+                            clock.add(r.name, summary.get("compile_seconds"))
                             played += n
                             bar.update(n)
                             if r.check is not None and r.have >= int(r.check["episodes"]):
@@ -393,12 +406,12 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                       f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
                                       f"{summary['wall_seconds']:.1f} s run, "
                                       f"{summary['compile_seconds']:.1f} s compile; ETA "
-                                      f"{_fmt_seconds(est.remaining(runs))})")
+                                      f"{eta_text(est, clock, runs)})")
                             if r.left == 0:
                                 results[r.name] = rec
                             bar.set_postfix_str(
                                 f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
-                                f"ETA {_fmt_seconds(est.remaining(runs))}", refresh=False)
+                                f"ETA {eta_text(est, clock, runs)}", refresh=False)
         finally:
             bar.close()
     if failed:

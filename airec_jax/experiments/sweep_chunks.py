@@ -133,6 +133,40 @@ class Estimator:
         return sum(r.left * self.seconds(r)[0] for r in runs if r.live)
 
 
+class CompileClock:
+    """The compilation still ahead of a sweep, for its ETA. Each batch of cells (an
+    executor group: ``groups``, lists of :class:`CellRun`) compiles its program when its
+    first chunk plays, unless a cache holds it (then its compile is short). What is left
+    is the mean compile seconds of the groups started so far times the live groups not yet
+    started; before any group has played it is unknown (None), and the ETA says how many
+    compilations are still to come. On a CPU a compilation takes seconds to a minute,
+    which in a short sweep (the quickstart's smoke preset) is most of the wall time."""
+
+    def __init__(self, groups):
+        self.groups = [list(g) for g in groups]
+        self.group_of = {r.name: i for i, g in enumerate(self.groups) for r in g}
+        self.started, self.seconds = set(), []
+
+    def add(self, name: str, compile_seconds) -> None:
+        """A chunk of run ``name`` played, its batch compiling for ``compile_seconds``."""
+        i = self.group_of.get(name)
+        if i is not None and i not in self.started:
+            self.started.add(i)
+            self.seconds.append(float(compile_seconds or 0.0))
+
+    def waiting(self) -> int:
+        """Live groups that have not played a chunk yet (each still to compile)."""
+        return sum(1 for i, g in enumerate(self.groups)
+                   if i not in self.started and any(r.live for r in g))
+
+    def remaining(self) -> Optional[float]:
+        """Compile seconds still ahead (0.0: none), None while nothing was measured."""
+        n = self.waiting()
+        if n == 0:
+            return 0.0
+        return n * sum(self.seconds) / len(self.seconds) if self.seconds else None
+
+
 def _bucket_scale(cell: Cell) -> float:
     """The largest budget of the cell's capacity bucket over its own (1.0 with the
     default factor-2 buckets and a power-of-two budget): the chunk is sized as if the cell

@@ -20,7 +20,8 @@ from airec_jax.experiments import sweep
 from airec_jax.model import registry
 from airec_jax.experiments.sweep_cells import (EPISODE_ARRAYS, EPISODE_COLUMNS, cell_statistics,
                                    read_cell_file, validate_record)
-from airec_jax.experiments.sweep_chunks import CHUNK_SECONDS, CellRun, Estimator, floor_pow2
+from airec_jax.experiments.sweep_chunks import (CHUNK_SECONDS, CellRun, CompileClock, Estimator,
+                                                floor_pow2)
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 EPISODES = 12
@@ -284,6 +285,35 @@ def test_rounds_play_the_least_advanced_cells_first(tmp_path):
                     log=lambda *a: None, chunk_episodes=1)
     # round 1: 16 sims (0/4) before 8 sims (2/4); then 1/4 before 3/4; then 16 alone
     assert order == [(16, 0), (8, 2), (16, 1), (8, 3), (16, 2), (16, 3)]
+
+
+def test_the_eta_counts_the_compilations_still_to_come(tmp_path, capsys):
+    """A sweep's ETA is its run time plus the compilation left: before any batch has
+    compiled it names how many are to come (the smoke preset's first line said "ETA 00:05"
+    and the sweep took three minutes, nearly all compiling); then the mean compile of the
+    batches started so far times those not started."""
+    from tests.experiments.test_sweep import fake_summary
+    c8, c16, c64 = (sweep.Cell("tiger", "default", "pomcp", s, 2) for s in (8, 16, 64))
+    runs = [CellRun(c) for c in (c8, c16, c64)]
+    clock = CompileClock([[runs[0]], runs[1:]])     # two batches: 8 alone, 16 with 64
+    assert (clock.waiting(), clock.remaining()) == (2, None)
+    clock.add(c16.name, 30.0)
+    clock.add(c64.name, 30.0)                       # the same batch: counted once
+    assert (clock.waiting(), clock.remaining()) == (1, 30.0)
+    runs[0].have = 2                                # finished: nothing left to compile
+    assert (clock.waiting(), clock.remaining()) == (0, 0.0)
+
+    compiles = iter([10.0, 20.0, 0.0])
+
+    def executor(c):                                # one batch per cell
+        return dict(fake_summary(c), compile_seconds=next(compiles))
+    lines = []
+    sweep.run_sweep([c8, c16, c64], str(tmp_path), executor=executor, progress=False,
+                    log=lines.append, chunk_episodes=2)
+    assert "of run time + 3 compilations (a compilation takes seconds" in lines[0]
+    done = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("done ")]
+    # the run time left is under a second here (Tiger at 8..64 sims): the rest compiles
+    assert [ln.rsplit("ETA ", 1)[1] for ln in done] == ["00:20)", "00:15)", "00:00)"]
 
 
 def test_a_record_from_its_parts_gives_seconds_per_episode():
