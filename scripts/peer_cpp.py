@@ -237,7 +237,7 @@ def main(argv=None):
         if args.cpp_chunk_episodes is not None:
             def save(got, cell=cell):
                 write(others + results
-                      + [_cpp_only_result(cell, args, pc.merge_chunks(got), got)])
+                      + [_cpp_only_result(cell, args, [pc.merge_chunks(got)], got)])
             done = stopped[cell.name]["cpp"]["chunks"] if cell.name in stopped else []
             try:
                 chunks = pc.run_cpp_chunks(info["exe"], cell, args.episodes,
@@ -246,7 +246,7 @@ def main(argv=None):
                                            done, save)
             except pc.PeerError as e:
                 error(str(e))
-            results.append(_cpp_only_result(cell, args, pc.merge_chunks(chunks), chunks))
+            results.append(_cpp_only_result(cell, args, [pc.merge_chunks(chunks)], chunks))
             print(f"  {cell.name}: {len(chunks)} chunks, C++ "
                   f"{results[-1]['cpp_wall_seconds']:.2f} s", file=sys.stderr, flush=True)
             continue
@@ -264,14 +264,11 @@ def main(argv=None):
             print(f"  {cell.name} repeat {r + 1}/{args.repeats}: C++ "
                   f"{cpp_runs[-1]['wall_seconds']:.2f} s, ours {our_runs[-1]['wall_seconds']:.2f} s "
                   f"(+{our_runs[-1]['compile_seconds']:.1f} s compile)", file=sys.stderr, flush=True)
+        if args.cpp_only:
+            results.append(_cpp_only_result(cell, args, cpp_runs))
+            continue
         cpp_wall = pc.summarise([c["wall_seconds"] for c in cpp_runs])
         cpp_row = _cpp_row(cell, cpp_runs)
-        if args.cpp_only:
-            results.append({"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
-                            "planner": cell.planner, "rollout": cell.rollout,
-                            "sims": cell.sims, "episodes": args.episodes,
-                            "cpp_wall_seconds": cpp_wall, "cpp": cpp_row})
-            continue
         our_wall = pc.summarise([o["wall_seconds"] for o in our_runs])
         # CPU seconds beside wall: on a shared core they are what stays comparable (a
         # build of ours from before cpu_seconds existed gives None).
@@ -349,12 +346,19 @@ def _cpp_row(cell, cpp_runs, chunks=None):
     return row
 
 
-def _cpp_only_result(cell, args, merged, chunks):
-    return {"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
-            "planner": cell.planner, "rollout": cell.rollout, "sims": cell.sims,
-            "episodes": sum(c["episodes"] for c in chunks), "requested_episodes": args.episodes,
-            "cpp_wall_seconds": merged["wall_seconds"],
-            "cpp": _cpp_row(cell, [merged], chunks)}
+def _cpp_only_result(cell, args, cpp_runs, chunks=None):
+    """The record of a --cpp-only cell: from its repeats, or for a chunked run from its
+    merged chunks (``[merged]``, one run) and the chunks themselves (``episodes``: those
+    played so far, ``requested_episodes``: the run's target)."""
+    rec = {"cell": cell.name, "domain": cell.domain, "setting": cell.setting,
+           "planner": cell.planner, "rollout": cell.rollout, "sims": cell.sims,
+           "episodes": args.episodes}
+    if chunks is not None:
+        rec.update(episodes=sum(c["episodes"] for c in chunks),
+                   requested_episodes=args.episodes)
+    rec.update(cpp_wall_seconds=pc.summarise([c["wall_seconds"] for c in cpp_runs]),
+               cpp=_cpp_row(cell, cpp_runs, chunks))
+    return rec
 
 
 def _which(name):

@@ -477,3 +477,38 @@ def test_script_chunk_option_needs_cpp_only_json_and_one_repeat(tmp_path):
         assert_one_line_error(run_script(src, "--cells", "rocksample-pgs",
                                          "--cpp-chunk-episodes", "10", *extra),
                               "--cpp-chunk-episodes needs", what)
+
+
+def test_cpp_only_records_of_repeats_and_of_chunks():
+    """scripts/peer_cpp.py --cpp-only writes one record per cell, from its repeats (the
+    fastest wall time, the first run's returns) or, chunked, from the merged chunks (the
+    episodes played so far beside the requested count, and the chunks kept): every field."""
+    import argparse
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("peer_cpp_script", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cell = pc.parse_cells("rocksample-pgs", sims=1024)[0]
+    args = argparse.Namespace(episodes=4)
+
+    def run(wall, returns):
+        from airec_jax.stats import mean_se
+        m, se = mean_se(returns)
+        return {"wall_seconds": wall, "cpu_seconds": wall - 0.5, "episodes": len(returns),
+                "discounted_return_mean": m, "discounted_return_se": se,
+                "undiscounted_return_mean": m + 1, "undiscounted_return_se": se,
+                "terminated": len(returns), "episode_returns": returns,
+                "episode_undiscounted_returns": [r + 1 for r in returns],
+                "command": ["rageplan", str(wall)]}
+    head = {"cell": cell.name, "domain": "rocksample", "setting": cell.setting,
+            "planner": "pgs", "rollout": "uniform", "sims": 1024}
+    runs = [run(3.0, [1.0, 2.0, 3.0, 4.0]), run(2.0, [1.0, 2.0, 3.0, 4.0])]
+    assert mod._cpp_only_result(cell, args, runs) == dict(
+        head, episodes=4, cpp_wall_seconds=2.0, cpp=mod._cpp_row(cell, runs))
+    assert mod._cpp_row(cell, runs)["wall_seconds"] == [3.0, 2.0]
+    chunks = [run(5.0, [1.0, 2.0])]                 # 2 of the 4 requested episodes
+    merged = pc.merge_chunks(chunks)
+    rec = mod._cpp_only_result(cell, args, [merged], chunks)
+    assert rec == dict(head, episodes=2, requested_episodes=4, cpp_wall_seconds=5.0,
+                       cpp=mod._cpp_row(cell, [merged], chunks))
+    assert rec["cpp"]["chunks"] == chunks and rec["cpp"]["episode_returns"] == [1.0, 2.0]
