@@ -15,6 +15,10 @@ reads the draws), so read their figure as a rough share.
 
 Each setting runs in its own process (the round count is process-wide): the full rounds
 first, then the cut, ``--repeats`` times alternating; the fastest of each is kept.
+``--rng threefry13`` cuts that generator (13 rounds) instead. Arguments this script does
+not know are step_cost's and go to every run (e.g. ``--cells rocksample-pomcp --rollout
+preferred``); step_cost's ``--json`` and ``--cpp`` are refused (every run would overwrite
+the one file, or rerun the C++ for nothing).
 """
 import argparse
 import os
@@ -28,19 +32,25 @@ STEP_COST = os.path.join(ROOT, "scripts", "step_cost.py")
 _ROW = re.compile(r"^(\S+): .* ours ([\d.]+) s = ([\d.]+) ns per step", re.M)
 
 
-def cut_threefry(rounds: int) -> None:
-    """Make the planner's ``threefry`` generator (:mod:`airec_jax.rng`, which computes
-    every planner random number) run its block at ``rounds`` rounds in this process."""
+def full_rounds(name: str) -> int:
+    sys.path.insert(0, ROOT)
+    from airec_jax import rng
+    return rng.ROUNDS[name]
+
+
+def cut_threefry(rounds: int, name: str = "threefry") -> None:
+    """Make the planner's generator ``name`` (:mod:`airec_jax.rng`, which computes every
+    planner random number) run its block at ``rounds`` rounds in this process."""
     sys.path.insert(0, ROOT)
     from airec_jax import rng
     if rng.impl.cache_info().currsize:
         raise RuntimeError("cut_threefry must run before the first planner program")
-    rng.ROUNDS["threefry"] = rounds
+    rng.ROUNDS[name] = rounds
 
 
-def child(rounds: int, argv) -> None:
-    if rounds < 20:
-        cut_threefry(rounds)
+def child(rounds: int, argv, name: str = "threefry") -> None:
+    if rounds < full_rounds(name):
+        cut_threefry(rounds, name)
     sys.argv = [STEP_COST, *argv]
     runpy.run_path(STEP_COST, run_name="__main__")
 
@@ -52,7 +62,10 @@ def main():
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--clock", choices=("wall", "cpu"), default="cpu")
     ap.add_argument("--rounds", type=int, default=4,
-                    help="threefry rounds in the cut run (1..19; JAX's is 20)")
+                    help="rounds in the cut run (1..19 for threefry, JAX's 20; 1..12 for "
+                         "threefry13)")
+    ap.add_argument("--rng", choices=("threefry", "threefry13"), default="threefry",
+                    help="the generator timed and cut (step_cost's --rng)")
     ap.add_argument("--repeats", type=int, default=2,
                     help="alternating runs of each setting (fastest kept)")
     ap.add_argument("--child-rounds", type=int, default=None, help=argparse.SUPPRESS)
@@ -61,17 +74,24 @@ def main():
         # The options this parser took are step_cost's too: hand them on.
         return child(args.child_rounds, ["--cells", args.cells, "--episodes",
                                          str(args.episodes), "--clock", args.clock,
-                                         "--repeats", str(args.repeats), *rest])
-    if not 1 <= args.rounds <= 19:
-        ap.error(f"--rounds must be in 1..19, got {args.rounds}")
+                                         "--repeats", str(args.repeats), "--rng", args.rng,
+                                         *rest], args.rng)
+    full = full_rounds(args.rng)
+    if not 1 <= args.rounds < full:
+        ap.error(f"--rounds must be in 1..{full - 1} for {args.rng}, got {args.rounds}")
+    for flag in ("--json", "--cpp"):
+        if any(a == flag or a.startswith(flag + "=") for a in rest):
+            ap.error(f"{flag} is not taken here (every timed run would "
+                     f"{'overwrite the one file' if flag == '--json' else 'rerun the C++'})")
     if args.episodes < 1 or args.repeats < 1:
         ap.error("--episodes and --repeats must be positive integers")
     best = {}
     for rep in range(args.repeats):
-        for rounds in (20, args.rounds):
+        for rounds in (full, args.rounds):
             cmd = [sys.executable, os.path.abspath(__file__), "--child-rounds", str(rounds),
                    "--cells", args.cells, "--episodes", str(args.episodes), "--clock",
-                   args.clock, "--repeats", "2", "--phases", "", "--no-plan-latency", *rest]
+                   args.clock, "--rng", args.rng, "--repeats", "2", "--phases", "",
+                   "--no-plan-latency", *rest]
             # (--repeats 2 here: step_cost's own fastest of two, inside each child; the
             # arguments this parser does not know, e.g. --rollout preferred, are
             # step_cost's: a run that dropped them timed another cell)
@@ -85,11 +105,11 @@ def main():
                 print(f"repeat {rep + 1}: {rounds:2d} rounds  {cell}: {float(ns):.1f} ns "
                       "per step", flush=True)
     print(f"\nns per simulated step ({args.clock} clock, fastest of {args.repeats}); "
-          f"threefry at 20 rounds and cut to {args.rounds}")
+          f"{args.rng} at {full} rounds and cut to {args.rounds}")
     for cell in dict.fromkeys(c for c, _ in best):
-        full, cut = best[(cell, 20)], best[(cell, args.rounds)]
-        print(f"  {cell:34s} {full:8.1f} {cut:8.1f}   "
-              f"the cut saves {100 * (1 - cut / full):4.1f} %")
+        at_full, cut = best[(cell, full)], best[(cell, args.rounds)]
+        print(f"  {cell:34s} {at_full:8.1f} {cut:8.1f}   "
+              f"the cut saves {100 * (1 - cut / at_full):4.1f} %")
 
 
 if __name__ == "__main__":

@@ -298,6 +298,7 @@ def main():
     print_table(rows, args.phases)
     latency = None
     if args.plan_latency:
+        # the latency is of uniform POMCP: a --rollout preferred run has no C++ figure
         cpp_row = next((r for r in rows if r["cell"] == "maintenance-medium-pomcp-1024"
                         and "cpp_ms_per_real_step" in r), None)
         cpp_ms = cpp_row["cpp_ms_per_real_step"] if cpp_row else None
@@ -311,13 +312,15 @@ def main():
             print(f"Planner.plan, Maintenance medium POMCP 1024 sims{what}, initial belief, "
                   f"warm: median {lat['median_ms']:.2f} ms, fastest {lat['fastest_ms']:.2f} ms "
                   f"of {lat['calls']} calls; C++ per real step of the same cell: "
-                  + (f"{cpp_ms:.2f} ms" if cpp_ms else "not run (--cpp, maintenance-pomcp)"))
+                  + (f"{cpp_ms:.2f} ms" if cpp_ms else
+                     "not run (--cpp, maintenance-pomcp, uniform rollouts)"))
         # The first run's figures at the top level, as before; every run under "runs".
         latency = dict(runs[0], runs=runs)
     if args.json:
         from airec_jax.play.runner import environment
         write_json_atomic(args.json, {
             "command": " ".join(sys.argv), "episodes_seed": 0, "repeats": args.repeats, "rng": args.rng,
+            "rollout": args.rollout,
             "clock": args.clock,
             "rows": rows, "plan_latency": latency, **environment(),
             "cpu": platform.processor() or platform.machine(),

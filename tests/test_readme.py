@@ -217,7 +217,8 @@ def test_readme_rocksample_cost_is_the_committed_run():
     committed step_cost run's, cell by cell."""
     readme = " ".join(open(os.path.join(REPO, "README.md"), encoding="utf-8").read().split())
     m = re.search(r"`results/bench/step_cost_rocksample_ebaf0a2.json`\) ([\d.]+) for POMCP "
-                  r"with preferred rollouts and ([\d.]+) for PGS", readme)
+                  r"with preferred rollouts and ([\d.]+) for PGS, where cutting threefry "
+                  r"from 20 rounds to 4 saves ([\d.]+) % of our step", readme)
     assert m, "the RockSample cost sentence is gone from the README"
     doc = json.load(open(os.path.join(REPO, "results", "bench",
                                       "step_cost_rocksample_ebaf0a2.json")))
@@ -225,3 +226,8 @@ def test_readme_rocksample_cost_is_the_committed_run():
     assert (float(m.group(1)), float(m.group(2))) == (
         round(ratio["rocksample-7x8-pomcp-1024-preferred"], 2),
         round(ratio["rocksample-7x8-pgs-1024"], 2))
+    assert doc["rows"][0]["episodes"] == 2 and "2 episodes" in readme
+    share = open(os.path.join(REPO, "results", "bench", "rng_share_rocksample.txt"),
+                 encoding="utf-8").read()
+    saved = re.search(r"rocksample-7x8-pgs-1024 .* the cut saves\s+([\d.]+) %", share)
+    assert round(float(saved.group(1))) == float(m.group(3))

@@ -335,8 +335,9 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
         groups = executor_groups(executor, runs)
         clock = CompileClock(groups)
         log(f"running {len(runs)} of {len(cells)} cell(s) into {out}: {left} episodes "
-            f"to play, ETA {eta_text(est, clock, runs)} (a compilation takes seconds to "
-            f"a minute on a CPU; the compilation cache keeps it for the next run)")
+            f"to play, ETA {eta_text(est, clock, runs)}"
+            + (" (a compilation takes seconds to a minute on a CPU)"
+               if clock.remaining() is None else ""))
         by_name = {r.name: r for r in runs}
         total = sum(c.episodes for c in cells)
         bar = tqdm(total=total, initial=total - left, unit="ep", disable=not progress,

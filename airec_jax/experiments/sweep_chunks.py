@@ -140,7 +140,12 @@ class CompileClock:
     is the mean compile seconds of the groups started so far times the live groups not yet
     started; before any group has played it is unknown (None), and the ETA says how many
     compilations are still to come. On a CPU a compilation takes seconds to a minute,
-    which in a short sweep (the quickstart's smoke preset) is most of the wall time."""
+    which in a short sweep (the quickstart's smoke preset) is most of the wall time.
+
+    A lower bound, added up as if one batch ran after another (as run time is): a group
+    compiles again for a chunk of another size (the first, guessed, chunk, then the
+    measured size, then a smaller last one), and a parallel executor compiles several
+    groups at once."""
 
     def __init__(self, groups):
         self.groups = [list(g) for g in groups]
@@ -152,7 +157,8 @@ class CompileClock:
         i = self.group_of.get(name)
         if i is not None and i not in self.started:
             self.started.add(i)
-            self.seconds.append(float(compile_seconds or 0.0))
+            if compile_seconds is not None:      # unknown: no figure to average
+                self.seconds.append(float(compile_seconds))
 
     def waiting(self) -> int:
         """Live groups that have not played a chunk yet (each still to compile)."""

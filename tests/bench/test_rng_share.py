@@ -12,11 +12,19 @@ def test_bad_rounds_is_a_usage_error():
     res = subprocess.run([sys.executable, SCRIPT, "--rounds", "20"], capture_output=True,
                          text=True, timeout=120)
     assert res.returncode == 2, res.stderr
-    assert "--rounds must be in 1..19, got 20" in res.stderr
+    assert "--rounds must be in 1..19 for threefry, got 20" in res.stderr
+    # threefry13 is cut below its own 13 rounds; step_cost's --json and --cpp are refused
+    # (each timed run would overwrite the one file, or rerun the C++)
+    for args, words in ((["--rng", "threefry13", "--rounds", "13"], "1..12 for threefry13"),
+                        (["--json", "x.json"], "--json is not taken here"),
+                        (["--cpp=/src"], "--cpp is not taken here")):
+        res = subprocess.run([sys.executable, SCRIPT, *args], capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 2 and words in res.stderr.strip().splitlines()[-1], res.stderr
 
 
 def test_step_costs_arguments_reach_step_cost():
-    """What rng_share does not know is step_cost's (``--rollout preferred``, ``--rng``):
+    """What rng_share does not know is step_cost's (``--rollout preferred``):
     handed on to every timed child, so a bad one is step_cost's one-line error (the
     parent once dropped them and timed the default cell instead)."""
     res = subprocess.run([sys.executable, SCRIPT, "--cells", "rocksample-pomcp", "--rollout",
@@ -35,13 +43,17 @@ def test_the_cut_changes_the_planners_stream_and_only_that():
         "jaxs = np.asarray(jax.random.bits(raw, (4,)))\n"
         f"m = runpy.run_path({SCRIPT!r})\n"
         "m['cut_threefry'](4)\n"
+
         "draw = jax.jit(lambda k: jax.random.bits(rng.wrap('threefry', k), (4,)))\n"
         "a, b = np.asarray(draw(raw)), np.asarray(draw(raw))\n"
-        "print((a != jaxs).any(), (a == b).all(), rng.ROUNDS['threefry13'])\n")
+        "print((a != jaxs).any(), (a == b).all(), rng.ROUNDS['threefry13'])\n"
+        "rng.impl.cache_clear()\n"
+        "m['cut_threefry'](5, 'threefry13')\n"
+        "print(rng.ROUNDS['threefry13'], rng.ROUNDS['threefry'])\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, cwd=ROOT)
     assert res.returncode == 0, res.stderr
-    assert res.stdout.split() == ["True", "True", "13"]
+    assert res.stdout.split() == ["True", "True", "13", "5", "4"]
 
 
 def test_rng_microbench_runs_and_checks_its_input():

@@ -53,15 +53,25 @@ def test_rocksample_table_writes_its_readme_table_in_place(tmp_path):
     assert readme.read_text() == "no table here\n"
 
 
-def test_committed_rocksample_table_is_the_committed_cells():
+def test_committed_rocksample_table_is_the_committed_cells(tmp_path):
     """results/rocksample/README.md shows the table its committed cells give (every row,
-    every figure): a cell committed without `rocksample_table.py --write-readme` fails."""
+    every figure): a cell committed without `rocksample_table.py --write-readme` fails.
+    In a git checkout it reads the committed files (HEAD), not the working tree, where a
+    sweep under way rewrites its cells chunk by chunk."""
     import importlib.util
     spec = importlib.util.spec_from_file_location(
         "rocksample_table", os.path.join(ROOT, "scripts", "rocksample_table.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     results = os.path.join(ROOT, "results")
+    if os.path.isdir(os.path.join(ROOT, ".git")) or os.path.isfile(os.path.join(ROOT, ".git")):
+        archive = subprocess.run(["git", "archive", "HEAD", "results/rocksample",
+                                  "results/checks_a"], cwd=ROOT, capture_output=True,
+                                 timeout=120)
+        assert archive.returncode == 0, archive.stderr.decode()[-2000:]
+        subprocess.run(["tar", "-x", "-C", str(tmp_path)], input=archive.stdout, check=True,
+                       timeout=120)
+        results = str(tmp_path / "results")
     lines = mod.table(results)
     with open(os.path.join(results, "rocksample", "README.md"), encoding="utf-8") as fh:
         text = fh.read()

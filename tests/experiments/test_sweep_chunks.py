@@ -298,8 +298,11 @@ def test_the_eta_counts_the_compilations_still_to_come(tmp_path, capsys):
     clock = CompileClock([[runs[0]], runs[1:]])     # two batches: 8 alone, 16 with 64
     assert (clock.waiting(), clock.remaining()) == (2, None)
     clock.add(c16.name, 30.0)
-    clock.add(c64.name, 30.0)                       # the same batch: counted once
+    clock.add(c64.name, 90.0)                       # the same batch: counted once
     assert (clock.waiting(), clock.remaining()) == (1, 30.0)
+    unknown = CompileClock([[runs[1]], [runs[2]]])
+    unknown.add(c16.name, None)                     # started, but no figure
+    assert (unknown.waiting(), unknown.remaining()) == (1, None)
     runs[0].have = 2                                # finished: nothing left to compile
     assert (clock.waiting(), clock.remaining()) == (0, 0.0)
 
@@ -311,6 +314,7 @@ def test_the_eta_counts_the_compilations_still_to_come(tmp_path, capsys):
     sweep.run_sweep([c8, c16, c64], str(tmp_path), executor=executor, progress=False,
                     log=lines.append, chunk_episodes=2)
     assert "of run time + 3 compilations (a compilation takes seconds" in lines[0]
+    assert "compilation" not in sweep.eta_text(Estimator(), CompileClock([]), [])
     done = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("done ")]
     # the run time left is under a second here (Tiger at 8..64 sims): the rest compiles
     assert [ln.rsplit("ETA ", 1)[1] for ln in done] == ["00:20)", "00:15)", "00:00)"]
