@@ -157,11 +157,35 @@ def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
                         jnp.full_like(lanes2.sim, eng.N_cap))
 
     ts, sim = _next_sims(eng, ts, ends, lanes2.sim)
+    if not eng.cfg.needs_relevance:
+        return ts, restart_ended(eng, lanes2, ends, sim, keys, belief, count), d1, pend
+    # PGS and RAGE start every lane every iteration: under the cond their programs fuse
+    # differently and a RAGE schedule's backed-up returns moved by one ulp
+    # (test_lane_search_equals_reference[rage-L=9-K=1-burst=8]); it buys them nothing
+    # (0.98-1.01x: their look-ahead rollout steps dominate).
     new = phases.run("lane_start", lambda *x: eng.start(keys, belief, count, x[0], paths=x[1]),
                      sim, paths_of(lanes2))
     lanes3 = phases.run("lane_select", lambda m, n, o: where_lanes(m, n, o, skip=PATH_FIELDS),
                         ends, new, lanes2)
     return ts, lanes3, d1, pend
+
+
+def restart_ended(eng, lanes, ends, sim, keys, belief, count):
+    """``lanes`` with every lane that ended started on its next simulation ``sim`` (POMCP).
+
+    Only when one ended (a ``cond``): a lane start draws a particle and the simulation's
+    keys, and most iterations end no simulation (a hotel simulation is about 12 steps,
+    a RockSample one about 40): 1.11x on hotel POMCP, 1.26x on RockSample with preferred
+    rollouts, 1.15x on Maintenance (results/bench/ab_lane_restart_cond_9d2d198.txt). The path arrays stay outside the ``cond`` (a start keeps
+    them), so no [lanes, D] array passes through a branch that could copy it."""
+    small = {f: getattr(lanes, f) for f in lanes.keys() if f not in PATH_FIELDS}
+
+    def start(small, sim):
+        new = phases.run("lane_start", lambda s: eng.start(keys, belief, count, s), sim)
+        return {f: jnp.where(ends.reshape((-1,) + (1,) * (v.ndim - 1)), getattr(new, f), v)
+                for f, v in small.items()}
+    small = jax.lax.cond(jnp.any(ends), start, lambda small, sim: small, small, sim)
+    return lanes.replace(**small)
 
 
 def burst(eng, lanes, ends, running, params):
