@@ -231,3 +231,21 @@ def test_readme_rocksample_cost_is_the_committed_run():
                  encoding="utf-8").read()
     saved = re.search(r"rocksample-7x8-pgs-1024 .* the cut saves\s+([\d.]+) %", share)
     assert round(float(saved.group(1))) == float(m.group(3))
+
+
+def test_readme_lane_restart_gain_is_the_committed_ab():
+    """The README's POMCP gains from commit 843fb92 are the committed A/B run's CPU-time
+    ratios (hotel, RockSample preferred, Maintenance), each with identical outputs."""
+    readme = " ".join(open(os.path.join(REPO, "README.md"), encoding="utf-8").read().split())
+    m = re.search(r"POMCP is ([\d.]+)x faster on the hotel, ([\d.]+)x on RockSample with "
+                  r"preferred rollouts and ([\d.]+)x on Maintenance by CPU time", readme)
+    assert m, "the lane-restart sentence is gone from the README"
+    ab = open(os.path.join(REPO, "results", "bench", "ab_lane_restart_cond_9d2d198.txt"),
+              encoding="utf-8").read()
+    cpu = {}
+    for line in ab.splitlines():
+        r = re.match(r"--domain (\S+) .*--planner pomcp.*CPU old .* old / new ([\d.]+); "
+                     r"outputs identical", line)
+        if r:
+            cpu[r.group(1)] = r.group(2)
+    assert [cpu["hotel"], cpu["rocksample"], cpu["maintenance"]] == list(m.groups())
