@@ -401,18 +401,19 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                           f"to its schema-1 file")
                                 r.check = None
                             what = "done" if r.left == 0 else "chunk"
+                            eta = eta_text(est, clock, runs)
                             bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
                                       f"discounted return "
                                       f"{rec['discounted_return_mean']:.3f} +- "
                                       f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
                                       f"{summary['wall_seconds']:.1f} s run, "
                                       f"{summary['compile_seconds']:.1f} s compile; ETA "
-                                      f"{eta_text(est, clock, runs)})")
+                                      f"{eta})")
                             if r.left == 0:
                                 results[r.name] = rec
                             bar.set_postfix_str(
                                 f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
-                                f"ETA {eta_text(est, clock, runs)}", refresh=False)
+                                f"ETA {eta}", refresh=False)
         finally:
             bar.close()
     if failed:

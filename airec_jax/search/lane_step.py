@@ -176,14 +176,15 @@ def restart_ended(eng, lanes, ends, sim, keys, belief, count):
     Only when one ended (a ``cond``): a lane start draws a particle and the simulation's
     keys, and most iterations end no simulation (a hotel simulation is about 12 steps,
     a RockSample one about 40): 1.11x on hotel POMCP, 1.26x on RockSample with preferred
-    rollouts, 1.15x on Maintenance (results/bench/ab_lane_restart_cond_9d2d198.txt). The path arrays stay outside the ``cond`` (a start keeps
-    them), so no [lanes, D] array passes through a branch that could copy it."""
+    rollouts, 1.15x on Maintenance (results/bench/ab_lane_restart_cond_9d2d198.txt).
+    The path arrays stay outside the ``cond`` (a start keeps them), so no [lanes, D]
+    array passes through a branch that could copy it."""
     small = {f: getattr(lanes, f) for f in lanes.keys() if f not in PATH_FIELDS}
 
     def start(small, sim):
         new = phases.run("lane_start", lambda s: eng.start(keys, belief, count, s), sim)
-        return {f: jnp.where(ends.reshape((-1,) + (1,) * (v.ndim - 1)), getattr(new, f), v)
-                for f, v in small.items()}
+        return phases.run("lane_select", where_lanes, ends,
+                          {f: getattr(new, f) for f in small}, small)
     small = jax.lax.cond(jnp.any(ends), start, lambda small, sim: small, small, sim)
     return lanes.replace(**small)
 
