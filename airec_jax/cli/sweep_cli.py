@@ -67,8 +67,9 @@ def add_commands(sub):
                         "when the batch ends)")
     p.add_argument("--executor", default="local",
                    help=f"where cells run: {', '.join(EXECUTORS)} (default local: one "
-                        "after another in this process; ray: one Ray task per cell, "
-                        "needs the 'ray' extra)")
+                        "after another in this process; ray: one Ray task per chunk, "
+                        "several chunks of a cell at once on spare cores; needs the "
+                        "'ray' extra)")
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="--executor ray: cluster address ('auto', 'ray://host:10001'); "
                         "default: start a local Ray instance")

@@ -1,9 +1,10 @@
 """Run sweep cells as Ray tasks: ``airec sweep ... --executor ray [--ray-address ADDR]``.
 
-Each cell is one Ray task (one worker process) calling
+Each chunk of a cell is one Ray task (one worker process) calling
 :func:`airec_jax.play.runner.run_cell`, so its episodes are still played as one batch inside
-the task; Ray only spreads whole cells over the cores or machines of a cluster. Finished
-cells come back in any order; :func:`airec_jax.experiments.sweep.run_sweep` writes them (lock, resume,
+the task; Ray spreads the chunks over the cores or machines of a cluster, several chunks
+of one cell when the sweep has fewer unfinished cells than the cluster has slots
+(:meth:`RayExecutor.slots`). Finished chunks come back in any order; :func:`airec_jax.experiments.sweep.run_sweep` writes them (lock, resume,
 progress bar and atomic cell files are unchanged).
 
 Ray is an optional extra (``pip install 'airec-jax[ray]'``) and is imported only when a
@@ -237,6 +238,17 @@ class RayExecutor:
                     self.ray.shutdown()
                 finally:
                     self._stop_watchdog()
+
+    def slots(self) -> int:
+        """Chunks this executor plays at once: the cluster's CPUs over
+        ``num_cpus_per_task`` (at least 1). With fewer unfinished cells than that, a
+        round of the sweep gives a cell several consecutive chunks
+        (:mod:`airec_jax.experiments.sweep_parts`), so one long cell uses every core.
+        1 until Ray is initialised (``run_sweep`` asks inside the executor's session)."""
+        if not self.ray.is_initialized():
+            return 1
+        cpus = float(self.ray.cluster_resources().get("CPU", 1))
+        return max(1, int(cpus // self.num_cpus_per_task))
 
     def imap(self, cells: Iterable) -> Iterable:
         """Submit every cell, then yield ``(cell, summary)`` as each task finishes; a task

@@ -21,7 +21,9 @@ is redone. After each cell ``OUT/summary.csv`` is rebuilt from all cell files.
 Long cells play in chunks (:mod:`airec_jax.experiments.sweep_chunks`): every round of the sweep gives
 each unfinished cell its next K episodes, and each chunk is merged into the cell file as
 soon as it is played, so a stop loses at most the chunks in flight and the same command
-resumes after the last one. A schema-1 file (older cells, without per-episode intention
+resumes after the last one. An executor with spare slots plays several chunks of a cell
+at once; one that finishes before the chunks ahead of it waits on disk until they are
+merged (:mod:`airec_jax.experiments.sweep_parts`). A schema-1 file (older cells, without per-episode intention
 metrics) that must be extended is replayed from episode 0, each episode checked against
 it, so the extended cell is exact in every field.
 
@@ -57,6 +59,8 @@ from airec_jax.experiments.sweep_cells import (CSV_COLUMNS, CSV_EXTRA_COLUMNS,  
                                    merge_parts, order_cells, read_cell_file,
                                    read_summary_csv, schema_of, write_summary_csv)
 from airec_jax.experiments.sweep_chunks import CellRun, CompileClock, Estimator
+from airec_jax.experiments.sweep_parts import (load_waiting, plan_round, remove_waiting,
+                                               write_waiting)
 from airec_jax.experiments.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
                                     config_cells, load_config, parse_config, prepare,
                                     validate_cells)
@@ -282,6 +286,12 @@ def executor_groups(executor, runs) -> list:
     return [[r] for r in runs]
 
 
+def executor_slots(executor) -> int:
+    """How many chunks the executor plays at once (its ``slots()``; 1 without one)."""
+    slots = getattr(executor, "slots", None)
+    return max(1, int(slots())) if callable(slots) else 1
+
+
 def _session(executor):
     """The executor's own context for the whole sweep (Ray keeps one connection over
     every round of chunks), or a no-op."""
@@ -321,6 +331,13 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
         os.makedirs(os.path.join(out, "cells"), exist_ok=True)
         _remove_stale_temps(out)
         done, runs, conflicts = plan_sweep(cells, out, log, force)
+        for r in runs:
+            if r.check is None:     # a schema-1 replay is compared in order: no parts
+                r.waiting = load_waiting(out, r.cell, r.have, log)
+            if r.waiting:
+                log(f"resume {r.name}: waiting parts hold episodes " + ", ".join(
+                    f"{a}..{e - 1}" for a, (e, _) in sorted(r.waiting.items()))
+                    + "; they merge once the episodes before them are played")
         _set_aside(out, [c for c, _ in conflicts])
         for c, rec in done:
             results[c.name] = rec
@@ -331,7 +348,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
             log(f"all {len(cells)} cell(s) already finished in {out}")
             return results
         est = Estimator(collect(out))
-        left = sum(r.left for r in runs)
+        left = sum(r.to_play for r in runs)
         groups = executor_groups(executor, runs)
         clock = CompileClock(groups)
         log(f"running {len(runs)} of {len(cells)} cell(s) into {out}: {left} episodes "
@@ -345,18 +362,80 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} episodes "
                               "[{elapsed}{postfix}]")
         t_start, played = time.perf_counter(), 0
+
+        def merge(r, chunk, summary) -> bool:
+            """Merge one chunk that starts at r.have; False when the cell failed."""
+            try:
+                rec = _finish_chunk(out, r, chunk, summary, chash, command)
+            except ValueError as e:     # parts that cannot be merged
+                r.failed = True
+                failed.append(r.name)
+                bar.write(f"FAILED {r.name}: {e}; its file is kept")
+                return False
+            if rec is None:
+                failed.append(r.name)
+                bar.write(f"FAILED {r.name}: a replayed episode differs "
+                          f"from its schema-1 file ({r.problem}); both "
+                          f"{os.path.basename(cell_path(out, r.cell))} and "
+                          f"the replay so far ("
+                          f"{os.path.basename(replay_path(out, r.cell))}) are kept")
+                return False
+            est.add(rec)
+            clock.add(r.name, summary.get("compile_seconds"))
+            if r.check is not None and r.have >= int(r.check["episodes"]):
+                bar.write(f"upgraded {r.name}: episodes "
+                          f"0..{int(r.check['episodes']) - 1} replayed, equal "
+                          f"to its schema-1 file")
+                r.check = None
+            what = "done" if r.left == 0 else "chunk"
+            eta = eta_text(est, clock, runs)
+            bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
+                      f"discounted return {rec['discounted_return_mean']:.3f} +- "
+                      f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
+                      f"{summary['wall_seconds']:.1f} s run, "
+                      f"{summary['compile_seconds']:.1f} s compile; ETA {eta})")
+            if r.left == 0:
+                results[r.name] = rec
+            bar.set_postfix_str(f"{played / (time.perf_counter() - t_start):.2f} "
+                                f"episodes/s, ETA {eta}", refresh=False)
+            return True
+
+        def merge_in_order(r, chunk, summary, waiting=False) -> None:
+            """Merge ``chunk`` (a waiting part: ``waiting``), then every waiting part it
+            makes contiguous."""
+            if waiting:
+                del r.waiting[chunk.first_episode]
+            ok = merge(r, chunk, summary)
+            if ok and waiting:
+                remove_waiting(out, r.cell, chunk.first_episode, chunk.episodes)
+            while ok and r.have in r.waiting:
+                first = r.have
+                end, part = r.waiting.pop(first)
+                ok = merge(r, dataclasses.replace(r.cell, episodes=end, first_episode=first),
+                           part)
+                if ok:
+                    remove_waiting(out, r.cell, first, end)
+
         try:
+            for r in runs:          # a stop between a merge and the parts after it
+                if r.have in r.waiting:
+                    end, part = r.waiting[r.have]
+                    merge_in_order(r, dataclasses.replace(
+                        r.cell, episodes=end, first_episode=r.have), part,
+                        waiting=True)
             with _session(executor):
                 while any(r.live for r in runs):
-                    chunks = []
                     # The least advanced groups first (stable: cheap cells first among
                     # equals), so sweeps stopped and resumed again and again still
-                    # advance every group alike.
-                    for g in sorted(groups, key=_progress):
-                        live = [r for r in g if r.live]
-                        if live:
-                            k = est.chunk_episodes(live, chunk_episodes)
-                            chunks += [r.next_chunk(k) for r in live]
+                    # advance every group alike; an executor with more slots than the
+                    # round has cells plays further chunks of them (sweep_parts).
+                    order = [g for g in sorted(groups, key=_progress)
+                             if any(r.live for r in g)]
+                    sizes = [est.chunk_episodes([r for r in g if r.live], chunk_episodes)
+                             for g in order]
+                    chunks = plan_round(order, sizes, executor_slots(executor))
+                    if not chunks:      # cannot be: a live cell has episode `have` to play
+                        raise RuntimeError("internal: live cells but no chunk to play")
                     bar.set_postfix_str(f"ETA {eta_text(est, clock, runs)}, "
                                         f"next {chunks[0].name}", refresh=True)
                     stream = executor.imap(chunks) if hasattr(executor, "imap") \
@@ -369,51 +448,30 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                             r = by_name[chunk.name]
                             n = chunk.episodes - chunk.first_episode
                             if isinstance(summary, BaseException):
-                                r.failed = True
-                                failed.append(r.name)
+                                if not r.failed:
+                                    r.failed = True
+                                    failed.append(r.name)
                                 bar.write(f"FAILED {r.name}: {type(summary).__name__}: "
                                           f"{summary}")
                                 continue
-                            try:
-                                rec = _finish_chunk(out, r, chunk, summary, chash,
-                                                    command)
-                            except ValueError as e:     # parts that cannot be merged
-                                r.failed = True
-                                failed.append(r.name)
-                                bar.write(f"FAILED {r.name}: {e}; its file is kept")
+                            if chunk.first_episode != r.have or r.failed:
+                                # an earlier chunk of this cell is still out (or failed):
+                                # kept on disk until the chunks before it are merged
+                                finished = datetime.datetime.now().astimezone().isoformat(
+                                    timespec="seconds")
+                                part = dict(summary, finished_at=finished)
+                                write_waiting(out, r.cell, chunk.first_episode,
+                                              chunk.episodes, part)
+                                r.waiting[chunk.first_episode] = (chunk.episodes, part)
+                                played += n
+                                bar.update(n)
+                                bar.write(f"wait {r.name}: episodes {chunk.first_episode}.."
+                                          f"{chunk.episodes - 1} played, merged once "
+                                          f"{r.have}..{chunk.first_episode - 1} are")
                                 continue
-                            if rec is None:
-                                failed.append(r.name)
-                                bar.write(f"FAILED {r.name}: a replayed episode differs "
-                                          f"from its schema-1 file ({r.problem}); both "
-                                          f"{os.path.basename(cell_path(out, r.cell))} and "
-                                          f"the replay so far ("
-                                          f"{os.path.basename(replay_path(out, r.cell))}) "
-                                          f"are kept")
-                                continue
-                            est.add(rec)
-                            clock.add(r.name, summary.get("compile_seconds"))
                             played += n
                             bar.update(n)
-                            if r.check is not None and r.have >= int(r.check["episodes"]):
-                                bar.write(f"upgraded {r.name}: episodes "
-                                          f"0..{int(r.check['episodes']) - 1} replayed, equal "
-                                          f"to its schema-1 file")
-                                r.check = None
-                            what = "done" if r.left == 0 else "chunk"
-                            eta = eta_text(est, clock, runs)
-                            bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
-                                      f"discounted return "
-                                      f"{rec['discounted_return_mean']:.3f} +- "
-                                      f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
-                                      f"{summary['wall_seconds']:.1f} s run, "
-                                      f"{summary['compile_seconds']:.1f} s compile; ETA "
-                                      f"{eta})")
-                            if r.left == 0:
-                                results[r.name] = rec
-                            bar.set_postfix_str(
-                                f"{played / (time.perf_counter() - t_start):.2f} episodes/s, "
-                                f"ETA {eta}", refresh=False)
+                            merge_in_order(r, chunk, summary)
         finally:
             bar.close()
     if failed:
@@ -432,7 +490,8 @@ def _finish_chunk(out, run, chunk, summary, chash, command):
     the written record, or None when a replayed episode differs from the schema-1 file
     (nothing is written then)."""
     finished = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
-    part = dict(summary, finished_at=finished)     # the part's own record too
+    # the part's own record too (a waiting part keeps the time it was played)
+    part = dict(summary, finished_at=summary.get("finished_at") or finished)
     merged = merge_parts(run.rec, part) if run.have else part
     run.problem = run.replay_mismatch(merged)
     if run.problem:

@@ -29,6 +29,7 @@ import dataclasses
 from typing import Optional
 
 from airec_jax.experiments.sweep_cells import SCHEMA1_ARRAYS, Cell, seconds_per_episode
+from airec_jax.experiments.sweep_parts import next_chunks
 
 CHUNK_SECONDS = 600.0          # about 10 minutes of run time per batch by default
 # Before anything is measured: seconds per simulation of one real step. Maintenance
@@ -57,6 +58,9 @@ class CellRun:
     measured: Optional[float] = None      # seconds per episode measured in this sweep
     failed: bool = False
     problem: Optional[str] = None         # why a replay stopped (a differing episode)
+    # chunks played but not yet merged, {first episode: (end, summary)}: an earlier
+    # chunk of the cell is still out (airec_jax.experiments.sweep_parts)
+    waiting: dict = dataclasses.field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -67,14 +71,18 @@ class CellRun:
         return self.cell.episodes - self.have
 
     @property
+    def to_play(self) -> int:
+        """The episodes left that no waiting part holds."""
+        return self.left - sum(end - first for first, (end, _) in self.waiting.items())
+
+    @property
     def live(self) -> bool:
         return self.left > 0 and not self.failed
 
     def next_chunk(self, k: int) -> Cell:
         """The part of episodes have .. have + min(k, left) - 1 (a Cell whose identity is
-        the cell's once that chunk is merged)."""
-        return dataclasses.replace(self.cell, episodes=self.have + min(k, self.left),
-                                   first_episode=self.have)
+        the cell's once that chunk is merged); it stops where a waiting part starts."""
+        return next_chunks(self.cell, self.have, self.waiting, k, 1)[0]
 
     def replay_mismatch(self, merged: dict) -> Optional[str]:
         """Where the merged record's episodes differ from the schema-1 record being
@@ -126,11 +134,11 @@ class Estimator:
             return int(explicit)
         per_batch_episode = sum(self.seconds(r)[0] * _bucket_scale(r.cell) for r in runs)
         return floor_pow2(CHUNK_SECONDS / per_batch_episode) if per_batch_episode > 0 \
-            else max(r.left for r in runs)
+            else max(r.to_play for r in runs)
 
     def remaining(self, runs) -> float:
         """Run seconds left for ``runs`` (their episodes still to play)."""
-        return sum(r.left * self.seconds(r)[0] for r in runs if r.live)
+        return sum(r.to_play * self.seconds(r)[0] for r in runs if r.live)
 
 
 class CompileClock:

@@ -63,6 +63,30 @@ def test_ray_sweep_matches_local(local_ray, tmp_path):
 
 
 @pytest.mark.slow
+def test_one_cell_plays_a_chunk_on_every_core(local_ray, tmp_path):
+    """One cell on a 2-CPU instance: each round plays two of its chunks at once (one may
+    come back first and wait: sweep_parts); the cell equals the local sweep's in every
+    field but how and when its parts ran."""
+    from tests.experiments.test_sweep_chunks import assert_same_cell
+    cell = sweep.Cell("tiger", "default", "pomcp", 8, 8)
+    ex = RayExecutor()
+    assert ex.slots() == 2                      # the fixture's 2 CPUs, 1 per task
+    local_out, ray_out = tmp_path / "local", tmp_path / "ray"
+    sweep.run_sweep([cell], str(local_out), progress=False, log=quiet, chunk_episodes=8)
+    rounds = []
+    imap = ex.imap
+    ex.imap = lambda cells: (rounds.append([(c.first_episode, c.episodes) for c in cells])
+                             or imap(cells))
+    sweep.run_sweep([cell], str(ray_out), executor=ex, progress=False, log=quiet,
+                    chunk_episodes=2)
+    assert rounds == [[(0, 2), (2, 4)], [(4, 6), (6, 8)]]
+    rec = cell_record(ray_out, cell)
+    assert_same_cell(rec, cell_record(local_out, cell))
+    assert [p["first_episode"] for p in rec["parts"]] == [0, 2, 4, 6]
+    assert not [f for f in os.listdir(ray_out / "cells") if ".part-" in f]
+
+
+@pytest.mark.slow
 def test_failed_cell_is_reported_and_the_rest_finishes(local_ray, tmp_path):
     good = CELLS[0]
     bad = sweep.Cell("tiger", "default", "pomcp", 16, EPISODES,
