@@ -342,7 +342,6 @@ class RockSample(Domain):
         collected. The points are integers, so p(s) - points_i(s) + points_i(s') is
         exactly the default's p(s) + (p(s') - p(s))."""
         k = self.k
-        keys = jax.random.split(key, self.num_actions)
         ev = self.evidence(state)
         pts = _points_of(**ev)
         base = jnp.sum(pts)
@@ -356,7 +355,10 @@ class RockSample(Domain):
                                              ev["logodds"]) - pts)
 
         rocks = jnp.arange(k)
-        u = jax.vmap(lambda kk: jax.random.uniform(kk))(keys[CHECK0:])
+        # keys[5 + i] of split(key, A), computed alone: child j of a split is the
+        # fold-in of j (rng.split2), so the 5 move and sample keys are never drawn
+        u = jnp.stack([jax.random.uniform(jax.random.fold_in(key, CHECK0 + i))
+                       for i in range(k)])
         z = jax.vmap(lambda ui, i: self._check(ui, state, i))(u, rocks)
         good = z == OBS_GOOD
         eff = jax.vmap(lambda i: check_efficiency(self._distance(state, i)))(rocks)
