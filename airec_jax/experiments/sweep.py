@@ -175,10 +175,14 @@ def batch_note(rec) -> str:
     return f"batch of {n} cells: " if n > 1 else ""
 
 
-def eta_text(est: Estimator, clock: CompileClock, runs) -> str:
+def eta_text(est: Estimator, clock: CompileClock, runs, slots: int = 1) -> str:
     """The sweep's ETA: the run time left plus the compilation left, or, before any batch
-    has compiled, the run time and the compilations still to come."""
-    run, compiling = est.remaining(runs), clock.remaining()
+    has compiled, the run time and the compilations still to come. ``slots``: chunks the
+    executor plays at once; the run time is shared among them (at most one episode
+    each)."""
+    to_play = sum(r.to_play for r in runs if r.live)
+    run = est.remaining(runs) / max(1, min(int(slots), to_play))
+    compiling = clock.remaining()
     if compiling is None:
         n = clock.waiting()
         return f"{_fmt_seconds(run)} of run time + {n} compilation{'s' if n > 1 else ''}"
@@ -361,7 +365,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                    dynamic_ncols=True, file=sys.stderr,
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} episodes "
                               "[{elapsed}{postfix}]")
-        t_start, played = time.perf_counter(), 0
+        t_start, played, slots = time.perf_counter(), 0, 1
 
         def merge(r, chunk, summary) -> bool:
             """Merge one chunk that starts at r.have; False when the cell failed."""
@@ -388,7 +392,7 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                           f"to its schema-1 file")
                 r.check = None
             what = "done" if r.left == 0 else "chunk"
-            eta = eta_text(est, clock, runs)
+            eta = eta_text(est, clock, runs, slots)
             bar.write(f"{what} {r.name}: episodes {r.have}/{r.cell.episodes}, "
                       f"discounted return {rec['discounted_return_mean']:.3f} +- "
                       f"{rec['discounted_return_se']:.3f} ({batch_note(summary)}"
@@ -433,10 +437,11 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                              if any(r.live for r in g)]
                     sizes = [est.chunk_episodes([r for r in g if r.live], chunk_episodes)
                              for g in order]
-                    chunks = plan_round(order, sizes, executor_slots(executor))
+                    slots = executor_slots(executor)
+                    chunks = plan_round(order, sizes, slots)
                     if not chunks:      # cannot be: a live cell has episode `have` to play
                         raise RuntimeError("internal: live cells but no chunk to play")
-                    bar.set_postfix_str(f"ETA {eta_text(est, clock, runs)}, "
+                    bar.set_postfix_str(f"ETA {eta_text(est, clock, runs, slots)}, "
                                         f"next {chunks[0].name}", refresh=True)
                     stream = executor.imap(chunks) if hasattr(executor, "imap") \
                         else _sequential(executor, chunks)

@@ -171,3 +171,14 @@ def test_a_round_spreads_spare_slots_over_the_cells_in_order():
     # b has one chunk only, c replays a schema-1 file (in order): a takes the rest
     assert spans(plan_round([[a], [b, c]], [2, 2], 6)) == \
         [(8, 0, 2), (8, 2, 4), (8, 4, 6), (16, 0, 2), (32, 0, 2)]
+
+
+def test_the_eta_shares_the_run_time_among_the_slots():
+    """4 episodes of 10 s left: 40 s on one slot, 20 s on two, 10 s on 8 (at most one
+    episode per slot)."""
+    from airec_jax.experiments.sweep_chunks import CompileClock, Estimator
+    r = CellRun(CELL, have=6)
+    r.measured = 10.0
+    clock = CompileClock([])
+    assert [sweep.eta_text(Estimator(), clock, [r], s) for s in (1, 2, 8)] == \
+        ["00:40", "00:20", "00:10"]
