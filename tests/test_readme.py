@@ -233,6 +233,28 @@ def test_readme_rocksample_cost_is_the_committed_run():
     assert round(float(saved.group(1))) == float(m.group(3))
 
 
+def test_readme_rocksample_65536_is_the_committed_cells():
+    """The README's RockSample(7,8) preferred-rollout figures at 65536 sims are the
+    committed 100-episode cells, ours and the C++'s, each mean and SE."""
+    readme = " ".join(open(os.path.join(REPO, "README.md"), encoding="utf-8").read().split())
+    m = re.search(r"at 65536 sims over 100 episodes \(`airec sweep "
+                  r"configs/rocksample_rollouts.toml`\), ours reaches ([\d.]+) ± ([\d.]+) "
+                  r"and the authors' C\+\+ \(`--rolloutKnowledge 2`\) ([\d.]+) ± ([\d.]+)",
+                  readme)
+    assert m, "the RockSample 65536 sentence is gone from the README"
+    root = os.path.join(REPO, "results", "rocksample")
+    ours = json.load(open(os.path.join(root, "pomcp", "cells",
+                                       "rocksample-7x8-pomcp-65536-preferred.json")))
+    [cpp] = json.load(open(os.path.join(root, "cpp", "peer_cpp_preferred_65536.json")))["cells"]
+    assert ours["episodes"] == 100 and cpp["episodes"] == 100
+    assert ours["cell"]["options"] == {"rollout": "preferred"}
+    assert cpp["cpp"]["rolloutKnowledge"] == 2 and cpp["sims"] == 65536
+    got = tuple(float(g) for g in m.groups())
+    want = (ours["discounted_return_mean"], ours["discounted_return_se"],
+            cpp["cpp"]["discounted_return_mean"], cpp["cpp"]["discounted_return_se"])
+    assert got == tuple(round(w, 2) for w in want)
+
+
 def test_readme_lane_restart_gain_is_the_committed_ab():
     """The README's POMCP gains from commit 843fb92 are the committed A/B run's CPU-time
     ratios (hotel, RockSample preferred, Maintenance), each with identical outputs."""
