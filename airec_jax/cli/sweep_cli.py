@@ -157,6 +157,8 @@ def cmd_sweep(args):
                              and not getattr(args, "no_batch_cells", False),
                              chunk_episodes=config.get("chunk_episodes"))
     if args.dry_run:
+        from airec_jax.experiments.sweep_parts import describe as describe_waiting
+        from airec_jax.experiments.sweep_parts import load_waiting
         conflicts = []
         for c in cells:
             status, _, detail = sweep.classify(out, c)
@@ -167,6 +169,11 @@ def cmd_sweep(args):
                 text = f"{text}: will redo it"
             elif status == "differs":
                 text += " (replaced with --force)" if args.force else " (refused)"
+            if status in ("missing", "extend", "corrupt"):
+                waiting = load_waiting(out, c, detail if status == "extend" else 0,
+                                       log=lambda line: None, tidy=False)
+                if waiting:
+                    text += f"; {describe_waiting(waiting)}"
             print(f"{c.name:40s} episodes={c.episodes} seed={c.seed}  {text}")
         print(f"{len(cells)} cell(s) -> {out}")
         if conflicts and not args.force:

@@ -59,6 +59,7 @@ from airec_jax.experiments.sweep_cells import (CSV_COLUMNS, CSV_EXTRA_COLUMNS,  
                                    merge_parts, order_cells, read_cell_file,
                                    read_summary_csv, schema_of, write_summary_csv)
 from airec_jax.experiments.sweep_chunks import CellRun, CompileClock, Estimator
+from airec_jax.experiments.sweep_parts import describe as describe_waiting
 from airec_jax.experiments.sweep_parts import (load_waiting, plan_round, remove_waiting,
                                                write_waiting)
 from airec_jax.experiments.sweep_config import (PROBLEM_KEYS, TOP_KEYS, cap_config,  # noqa: F401
@@ -339,9 +340,8 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
             if r.check is None:     # a schema-1 replay is compared in order: no parts
                 r.waiting = load_waiting(out, r.cell, r.have, log)
             if r.waiting:
-                log(f"resume {r.name}: waiting parts hold episodes " + ", ".join(
-                    f"{a}..{e - 1}" for a, (e, _) in sorted(r.waiting.items()))
-                    + "; they merge once the episodes before them are played")
+                log(f"resume {r.name}: {describe_waiting(r.waiting)}; they merge once "
+                    f"the episodes before them are played")
         _set_aside(out, [c for c, _ in conflicts])
         for c, rec in done:
             results[c.name] = rec

@@ -54,12 +54,13 @@ def remove_waiting(out: str, cell: Cell, first: int, end: int) -> None:
         os.unlink(part_path(out, cell, first, end))
 
 
-def load_waiting(out: str, cell: Cell, have: int, log: Callable = print) -> dict:
+def load_waiting(out: str, cell: Cell, have: int, log: Callable = print,
+                 tidy: bool = True) -> dict:
     """{first episode: (end, summary)} of ``cell``'s part files that can still merge:
     made for this cell, inside have..cell.episodes-1 and not overlapping each other.
     A part that ``have`` already covers (its cell file was written, then the sweep
-    stopped before the part file was removed) is removed; any other is left on disk and
-    named in ``log``."""
+    stopped before the part file was removed) is removed (unless not ``tidy``: a dry
+    run changes nothing); any other is left on disk and named in ``log``."""
     found = {}
     for path in sorted(glob.glob(glob.escape(cell_path(out, cell)) + ".part-*")):
         m = _PART.search(path)
@@ -80,7 +81,8 @@ def load_waiting(out: str, cell: Cell, have: int, log: Callable = print) -> dict
             log(f"ignore {name}: made for another request of {cell.name}; it is left as "
                 f"it is")
         elif end <= have:
-            os.unlink(path)             # merged already
+            if tidy:                    # merged already
+                os.unlink(path)
         elif first < have or end > cell.episodes or \
                 any(first < e and f < end for f, (e, _) in found.items()):
             log(f"ignore {name}: episodes {first}..{end - 1} do not fit the "
@@ -88,6 +90,14 @@ def load_waiting(out: str, cell: Cell, have: int, log: Callable = print) -> dict
         else:
             found[first] = (end, part["summary"])
     return found
+
+
+def describe(waiting: dict) -> str:
+    """'waiting parts hold episodes 2..3, 6..7' ('' for none)."""
+    if not waiting:
+        return ""
+    return "waiting parts hold episodes " + ", ".join(
+        f"{a}..{e - 1}" for a, (e, _) in sorted(waiting.items()))
 
 
 def next_chunks(cell: Cell, have: int, waiting: dict, k: int, n: int) -> list:

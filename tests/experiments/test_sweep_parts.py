@@ -16,6 +16,7 @@ from airec_jax.experiments.sweep_chunks import CellRun
 from airec_jax.experiments.sweep_parts import (cell_key, load_waiting, next_chunks,
                                                plan_round, write_waiting)
 from tests.experiments.test_sweep_chunks import assert_same_cell, load
+from tests.helpers import airec_in_process, sweep_args
 
 CELL = sweep.Cell("tiger", "default", "pomcp", 8, 10)
 
@@ -83,6 +84,13 @@ def test_a_stop_keeps_the_waiting_parts_and_the_rerun_merges_them(fresh, tmp_pat
     assert parts_on_disk(out) == ["part-2-4", "part-4-6"]
     assert not os.path.exists(sweep.cell_path(out, CELL))
     assert sweep.collect(out) == []             # plots and summary.csv read no part
+    config = tmp_path / "c.toml"
+    config.write_text('seed = 0\nepisodes = 10\n[[problem]]\ndomain = "tiger"\n'
+                      'planners = ["pomcp"]\nsims = [8]\n')
+    dry = airec_in_process(*sweep_args(config, out, "--dry-run"))
+    assert dry.returncode == 0, dry.stderr
+    assert "missing; waiting parts hold episodes 2..3, 4..5" in dry.stdout, dry.stdout
+    assert parts_on_disk(out) == ["part-2-4", "part-4-6"]      # a dry run changes nothing
     lines, played = [], []
 
     def executor(c):
