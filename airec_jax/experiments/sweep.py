@@ -404,29 +404,18 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                 f"episodes/s, ETA {eta}", refresh=False)
             return True
 
-        def merge_in_order(r, chunk, summary, waiting=False) -> None:
-            """Merge ``chunk`` (a waiting part: ``waiting``), then every waiting part it
-            makes contiguous."""
-            if waiting:
-                del r.waiting[chunk.first_episode]
-            ok = merge(r, chunk, summary)
-            if ok and waiting:
-                remove_waiting(out, r.cell, chunk.first_episode, chunk.episodes)
-            while ok and r.have in r.waiting:
+        def drain(r) -> None:
+            """Merge every waiting part that now starts at r.have, removing its file."""
+            while r.live and r.have in r.waiting:
                 first = r.have
                 end, part = r.waiting.pop(first)
-                ok = merge(r, dataclasses.replace(r.cell, episodes=end, first_episode=first),
-                           part)
-                if ok:
+                if merge(r, dataclasses.replace(r.cell, episodes=end, first_episode=first),
+                         part):
                     remove_waiting(out, r.cell, first, end)
 
         try:
             for r in runs:          # a stop between a merge and the parts after it
-                if r.have in r.waiting:
-                    end, part = r.waiting[r.have]
-                    merge_in_order(r, dataclasses.replace(
-                        r.cell, episodes=end, first_episode=r.have), part,
-                        waiting=True)
+                drain(r)
             with _session(executor):
                 while any(r.live for r in runs):
                     # The least advanced groups first (stable: cheap cells first among
@@ -462,12 +451,10 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                             if chunk.first_episode != r.have or r.failed:
                                 # an earlier chunk of this cell is still out (or failed):
                                 # kept on disk until the chunks before it are merged
-                                finished = datetime.datetime.now().astimezone().isoformat(
-                                    timespec="seconds")
-                                part = dict(summary, finished_at=finished)
-                                write_waiting(out, r.cell, chunk.first_episode,
-                                              chunk.episodes, part)
-                                r.waiting[chunk.first_episode] = (chunk.episodes, part)
+                                r.waiting[chunk.first_episode] = (
+                                    chunk.episodes, write_waiting(out, r.cell,
+                                                                  chunk.first_episode,
+                                                                  chunk.episodes, summary))
                                 played += n
                                 bar.update(n)
                                 bar.write(f"wait {r.name}: episodes {chunk.first_episode}.."
@@ -476,7 +463,8 @@ def run_sweep(cells: list, out: str, executor=None, command: Optional[str] = Non
                                 continue
                             played += n
                             bar.update(n)
-                            merge_in_order(r, chunk, summary)
+                            if merge(r, chunk, summary):
+                                drain(r)
         finally:
             bar.close()
     if failed:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import datetime
 import glob
 import json
 import os
@@ -41,12 +42,15 @@ def part_path(out: str, cell: Cell, first: int, end: int) -> str:
     return f"{cell_path(out, cell)}.part-{first}-{end}"
 
 
-def write_waiting(out: str, cell: Cell, first: int, end: int, summary: dict) -> str:
-    """Write one waiting part (atomically); its path."""
-    path = part_path(out, cell, first, end)
-    write_json_atomic(path, {"part_of": cell_key(cell), "first_episode": first,
-                             "episodes": end, "summary": summary})
-    return path
+def write_waiting(out: str, cell: Cell, first: int, end: int, summary: dict) -> dict:
+    """Write one waiting part (atomically); its summary, stamped with the time it was
+    played (``finished_at``, which the merged record's ``parts`` keep)."""
+    part = dict(summary, finished_at=datetime.datetime.now().astimezone().isoformat(
+        timespec="seconds"))
+    write_json_atomic(part_path(out, cell, first, end),
+                      {"part_of": cell_key(cell), "first_episode": first, "episodes": end,
+                       "summary": part})
+    return part
 
 
 def remove_waiting(out: str, cell: Cell, first: int, end: int) -> None:

@@ -151,11 +151,12 @@ def test_unreadable_or_overlapping_parts_are_ignored(tmp_path, fresh):
     with open(base + ".part-2-4", "w") as f:
         f.write("{not json")
     summary = {"first_episode": 4, "episodes": 2}
-    write_waiting(out, CELL, 4, 6, summary)
+    part = write_waiting(out, CELL, 4, 6, summary)
+    assert part == dict(summary, finished_at=part["finished_at"])
     write_waiting(out, CELL, 5, 7, {"first_episode": 5, "episodes": 2})
     lines = []
     found = load_waiting(out, CELL, 0, lines.append)
-    assert found == {4: (6, summary)}
+    assert found == {4: (6, part)}
     assert any("not a readable part file" in ln for ln in lines)
     assert any("episodes 5..6 do not fit" in ln for ln in lines)
     assert cell_key(CELL) == cell_key(sweep.Cell(**{**CELL.__dict__, "episodes": 99}))
