@@ -13,7 +13,9 @@ computation it sits in, so a change to the runner can be checked for them.
 
 Found this way and removed in commit a3baca5: two copies of each [L, M, A] tree array
 per outer iteration (one before the inner search loop, one before the tree reset that
-followed the real step's root reads).
+followed the real step's root reads). And with one lane (``--episodes 1``): two copies of
+child_visits [1, M, A] every lane iteration, removed by gathering the lone lane's row as
+two (``airec_jax.search.lane_step._rows``; tests/play/test_lone_episode.py).
 """
 import os
 import re
@@ -49,16 +51,27 @@ def copies(hlo_text, min_elements):
     return found
 
 
-def main(argv=None):
+def parser():
     ap = Parser(prog="hlo_copies", description=__doc__)
     add_cell_args(ap, sims=1024, episodes=8)
     ap.add_argument("--min-elements", type=positive_int("min-elements"), default=4096)
     ap.add_argument("--hlo", default=None, help="also write the optimised HLO text here")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def runner_hlo(args):
+    """(optimised HLO text, lanes, tree capacity M) of the cell's streaming runner."""
     from airec_jax.cli.args import bucket_batch
     from airec_jax.play import stream
+    from airec_jax.search.search_core import SearchSetup
     dom, cfg, knobs, keys, params, lanes, group = bucket_batch(args)
     text = stream.run_stream.lower(dom, cfg, keys, params, knobs, lanes, group).compile().as_text()
+    return text, lanes, SearchSetup(dom, cfg, knobs).capacity
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    text, lanes, _ = runner_hlo(args)
     if args.hlo:
         with open(args.hlo, "w") as f:
             f.write(text)

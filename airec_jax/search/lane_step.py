@@ -116,6 +116,24 @@ def _next_sims(eng, ts, ends, current):
     return ts, jnp.where(ends, jnp.minimum(nxt_sim, N), current)
 
 
+def _rows(eng, t, node):
+    """The tree rows of the lanes' nodes: child visits and values [lanes, A], node visits
+    [lanes].
+
+    A lone lane gathers its row twice and keeps one. XLA makes a one-index gather a
+    dynamic slice and fuses that into each of its consumers, and some of those (the lane
+    restart's ``cond``, the depth-1 record) are not ordered before the backups' in-place
+    loop; so XLA copied child_visits, [1, N + 1, A], every lane iteration to keep their
+    reads of the old counts (9.2x the CPU time per step on Maintenance at 8192 sims,
+    ``scripts/hlo_copies.py --episodes 1``). A two-index gather is computed once, into its
+    own buffer, as it is for two lanes or more."""
+    tid = eng.tree_of
+    if eng.LW > 1:
+        return t.child_visits[tid, node], t.child_value[tid, node], t.node_visits[tid, node]
+    tt, nn = jnp.concatenate([tid, tid]), jnp.concatenate([node, node])
+    return t.child_visits[tt, nn][:1], t.child_value[tt, nn][:1], t.node_visits[tt, nn][:1]
+
+
 def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
     """Advance every running lane by one robot step; lanes whose simulation ended
     record their depth-1 outputs and start their tree's next one (or park).
@@ -125,7 +143,7 @@ def tree_step(eng, ts, lanes, d1, params, keys, belief, count):
     tid, t, D = eng.tree_of, ts.trees, eng.D
     running = lanes.sim < eng.N
     node = lanes.node
-    n, value, nv = t.child_visits[tid, node], t.child_value[tid, node], t.node_visits[tid, node]
+    n, value, nv = _rows(eng, t, node)
     vn = ts.vl_child[tid, node] if eng.W > 1 else None
     vnv = ts.vl_node[tid, node] if eng.W > 1 else None
     a, s2, z, r, term = jax.vmap(
