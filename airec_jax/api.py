@@ -147,13 +147,10 @@ def _plan_fn(domain, cfg, params, knobs, k_search, k_final, belief, count, table
 
     from airec_jax import rng
     k_search, k_final = rng.wrap(cfg.rng, k_search), rng.wrap(cfg.rng, k_final)
-    # Two trees, the second with no simulation to run: with a batch of one XLA copies
-    # the tree's child visit counts, [N + 1, A], every lane iteration (12x slower at
-    # 8192 sims on Maintenance); tree 0's search is the same either way.
-    two = lambda x: jnp.stack([jnp.asarray(x)] * 2)
-    out = search_lanes(domain, cfg, knobs, jax.tree.map(two, params), two(k_search),
-                       two(belief), two(jnp.maximum(count, 1)), jax.tree.map(two, table),
-                       jnp.array([cfg.searches, 0]))     # random: an empty tree
+    one = lambda x: jnp.asarray(x)[None]
+    out = search_lanes(domain, cfg, knobs, jax.tree.map(one, params), one(k_search),
+                       one(belief), one(jnp.maximum(count, 1)), jax.tree.map(one, table),
+                       jnp.full((1,), cfg.searches))     # random: an empty tree
     out = jax.tree.map(lambda x: x[0], out)
     a = choose_action(domain, cfg, knobs, belief, feature_on, k_final, out, params)
     t = out.tree

@@ -8,7 +8,9 @@ once from the initial belief to compile, then ``--repeats`` times with other see
 prints the CPU seconds per plan and the last plan's action and Q-values, so two checkouts
 can be compared for speed and checked for equal plans in one command. Found this way: with
 a batch of one tree the lane search copied the tree's child visit counts every lane
-iteration (results/bench/api_plan_batch_of_two_a73a544.txt).
+iteration (results/bench/api_plan_batch_of_two_a73a544.txt: searching two trees hid it);
+the copy itself is gone since the lone lane gathers its row as two
+(results/bench/api_plan_one_tree_cb11163.txt).
 """
 import argparse
 import os

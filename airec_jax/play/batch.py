@@ -89,8 +89,8 @@ def compile_batch(domain, cfg, keys, params, knobs, lanes=None, devices=None):
     E = keys.shape[0]
     n = max(1, min(len(devices), E))
     devices = devices[:n]
-    per_dev = stream.played_per_device(-(-E // n), lanes)
-    padded = per_dev * n
+    padded = -(-E // n) * n
+    per_dev = padded // n
     lanes = (stream.default_lanes(per_dev, devices[0].platform) if lanes is None
              else min(lanes, per_dev))
     group = stream.default_group(lanes, devices[0].platform)

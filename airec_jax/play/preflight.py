@@ -45,8 +45,7 @@ def cell_bytes(domain, cfg, episodes: int, lanes: int, devices: int = 1,
     P, C = cfg.particles, cfg.belief_capacity
     F = max(int(getattr(domain, "num_features", 0)), 1)
     E = len(getattr(domain, "entry_action", ())) or 1
-    from airec_jax.play.stream import played_per_device
-    per_dev = played_per_device(-(-episodes // max(devices, 1)), lanes)
+    per_dev = -(-episodes // max(devices, 1))
     L = max(1, min(lanes, per_dev))
     G = min(L, 4)
 
@@ -131,7 +130,7 @@ def check_spec(spec, cfg, episodes: int, lanes=None, traces: bool = False,
     from airec_jax.play import stream
     platform = jax.default_backend()
     devices = max(1, min(jax.local_device_count(), episodes))
-    per_dev = stream.played_per_device(-(-episodes // devices), lanes)
+    per_dev = -(-episodes // devices)
     lanes = stream.default_lanes(per_dev, platform) if lanes is None else lanes
     num_params = len(spec.domain.make_params(**spec.params))
     return check_cell(spec.domain, cfg, episodes, lanes, devices, platform, num_params,

@@ -71,16 +71,6 @@ def default_lanes(episodes: int, platform: str | None = None) -> int:
     return max(1, min(episodes, cap))
 
 
-def played_per_device(per_dev: int, lanes: int | None = None) -> int:
-    """Episodes a device plays for ``per_dev`` of a batch: at least 2 (unless ``lanes``
-    is 1). With one lane XLA inlines the one-trip loop of the lanes' backups beside the
-    step and copies the tree's child visit counts, [N + 1, A], every lane iteration
-    (``scripts/hlo_copies.py --episodes 1``): a lone episode ran 9-12x slower per step
-    at 8192 sims. So it is played beside a copy of itself, a padding episode that is
-    dropped (:class:`airec_jax.play.batch.CompiledBatch`), on two lanes."""
-    return per_dev if per_dev >= 2 or lanes == 1 else 2
-
-
 def default_group(lanes: int, platform: str | None = None) -> int:
     """Real steps per outer iteration (K). The real step is vmapped over K trees, masked,
     so each outer iteration pays for K real steps however many trees finished; a finished

@@ -1,23 +1,45 @@
-"""A lone episode plays beside a dropped copy of itself on two lanes
-(``stream.played_per_device``: on one lane XLA copies the tree every iteration), and is
-the same episode as in any other batch; ``--lanes 1`` still plays one lane."""
-from airec_jax.play.runner import run_cell
-from airec_jax.play.stream import played_per_device
+"""A lone episode plays on one lane, is the same episode as in any other batch, and its
+compiled runner copies no tree array inside the lane loop: with one lane XLA used to copy
+child_visits [1, M, A] every iteration (9x slower per step; ``airec_jax.search.lane_step._rows``).
+"""
+import importlib.util
+import os
 
+from airec_jax.play.runner import run_cell
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PER_EPISODE = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
 
 
-def test_a_lone_episode_plays_on_two_lanes_and_is_the_same_episode():
+def _hlo_copies():
+    spec = importlib.util.spec_from_file_location(
+        "hlo_copies", os.path.join(ROOT, "scripts", "hlo_copies.py"))
+    mod = importlib.util.module_from_spec(spec)
+    flags = os.environ.get("XLA_FLAGS")
+    try:
+        spec.loader.exec_module(mod)
+    finally:     # the script pins one device for its own process: keep it out of ours
+        if flags is None:
+            os.environ.pop("XLA_FLAGS", None)
+        else:
+            os.environ["XLA_FLAGS"] = flags
+    return mod
+
+
+def test_a_lone_episode_plays_on_one_lane_and_is_the_same_episode():
     one = run_cell("tiger", "default", "pomcp", 8, 1, 0)
     three = run_cell("tiger", "default", "pomcp", 8, 3, 0)
-    alone = run_cell("tiger", "default", "pomcp", 8, 1, 0, lanes=1)
-    assert one["lanes_per_device"] == 2 and alone["lanes_per_device"] == 1
+    assert one["lanes_per_device"] == 1 and three["lanes_per_device"] == 3
     assert one["episodes"] == 1 and len(one["episode_returns"]) == 1
     for k in PER_EPISODE:
-        assert one[k] == three[k][:1] == alone[k], k
-    assert one["discounted_return_mean"] == alone["discounted_return_mean"]
+        assert one[k] == three[k][:1], k
 
 
-def test_played_per_device():
-    assert [played_per_device(n) for n in (1, 2, 5)] == [2, 2, 5]
-    assert played_per_device(1, lanes=1) == 1 and played_per_device(1, lanes=4) == 2
+def test_a_one_lane_runner_copies_no_tree_array():
+    mod = _hlo_copies()
+    for domain in ("tiger", "maintenance"):
+        args = mod.parser().parse_args(["--domain", domain, "--sims", "8", "--episodes", "1"])
+        text, lanes, M = mod.runner_hlo(args)
+        assert lanes == 1
+        tree_copies = [c for c in mod.copies(text, 1) if c[3][:2] == (1, M)]
+        assert tree_copies == [], (domain, tree_copies)
