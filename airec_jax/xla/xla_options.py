@@ -2,25 +2,45 @@
 
 Our programs are long chains of small integer fusions inside nested while loops (one
 Maintenance POMCP executable has about 470 fusions). XLA 0.10's default CPU path emits
-every fusion through its MLIR fusion emitters, which spend most of the compile in MLIR
-pattern rewriting; the classic LLVM IR emitter builds the same kernels about a quarter
-faster. Both emit the same arithmetic, so every result is bit-identical (the committed
-cells are verified with ``scripts/verify_cells.py``) and run time is unchanged
-(``scripts/compile_profile.py --compare-emitters`` prints both).
+every fusion through its MLIR fusion emitters. On our executables those kernels run
+several times slower: Maintenance medium POMCP at 8192 sims, 4 episodes, ran 10.6x
+longer with them (10.58 s against 1.00 s; ``scripts/compile_profile.py --compare-emitters
+--sims 8192 --episodes 4``, results/bench/fusion_emitters_ce40b16.txt). The MLIR path
+also spends most of the compile in pattern rewriting (the classic LLVM IR emitter
+compiles in 0.6x the time). Both emit the same arithmetic, so every result is
+bit-identical (the committed cells are verified with ``scripts/verify_cells.py``).
 
 The option goes into each jit (``jax.jit(..., compiler_options=...)``), never into
 ``XLA_FLAGS``: it holds for a user's process whatever JAX was initialised with, and only
-for our executables. It is passed on the JAX versions it was measured on
-(:data:`TESTED_VERSIONS`); elsewhere nothing is passed (an option a newer XLA does not
-know would fail the compile). ``AIREC_JAX_FUSION_EMITTERS=1`` keeps XLA's default.
-The option is a CPU one; other backends ignore it.
+for our executables. On the JAX versions it was measured on (:data:`TESTED_VERSIONS`) it
+is passed as is. On any other version XLA is asked once whether it knows the option (a
+one-line program compiled with it): if it does, it is passed; if not (an unknown option
+fails the compile), nothing is passed, with a warning on a newer JAX that runs will be
+slower (an older XLA without the option predates the MLIR CPU emitters).
+``AIREC_JAX_FUSION_EMITTERS=1`` keeps XLA's default. The option is a CPU one; other
+backends ignore it.
 """
 from __future__ import annotations
 
 import functools
 import os
+import warnings
 
 TESTED_VERSIONS = ((0, 10, 0), (0, 11, 0))       # [low, high): 0.10.x
+
+
+CLASSIC_EMITTER = {"xla_cpu_use_fusion_emitters": False}
+
+
+def known(options: dict) -> bool:
+    """Whether this XLA compiles a one-line program with ``options`` (an option it does
+    not know fails the compile)."""
+    import jax
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=options).lower(1.0).compile()
+    except Exception:       # JaxRuntimeError: INVALID_ARGUMENT: No such compile option
+        return False
+    return True
 
 
 @functools.lru_cache(maxsize=None)
@@ -32,9 +52,16 @@ def compiler_options() -> dict:
     lo, hi = TESTED_VERSIONS
     if os.environ.get("AIREC_JAX_FUSION_EMITTERS", "0") == "1":
         return {}
-    if not lo <= _version(jax.__version__) < hi:
+    v = _version(jax.__version__)
+    if lo <= v < hi or known(CLASSIC_EMITTER):
+        return dict(CLASSIC_EMITTER)
+    if v < lo:      # an XLA without the option: from before its MLIR CPU emitters
         return {}
-    return {"xla_cpu_use_fusion_emitters": False}
+    warnings.warn(f"airec_jax: JAX {jax.__version__}'s XLA has no classic CPU fusion "
+                  "emitter (xla_cpu_use_fusion_emitters); planner runs on the CPU may be "
+                  "several times slower than on JAX 0.10.x (10.6x on Maintenance at 8192 "
+                  "sims). Results are the same.", RuntimeWarning, stacklevel=2)
+    return {}
 
 
 def jit(fun, **kwargs):
