@@ -1,7 +1,9 @@
 """Shared test utilities: batched random-policy episodes, sample statistics, CLI errors,
-an episode replayed through the Planner API."""
+an episode replayed through the Planner API, a script of scripts/ loaded as a module."""
 import contextlib
+import importlib.util
 import io
+import os
 import subprocess
 
 import jax
@@ -182,3 +184,21 @@ def replay_with_planner(planner, key):
             break
         belief = planner._update_keys(belief, plan.action, int(z), plan, k[3], k[5])
     return actions
+
+
+def load_script(name):
+    """scripts/NAME.py as a module. Such a script pins one JAX device for its own process
+    through XLA_FLAGS when it is loaded: the variable is put back, out of this one."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location(
+        name, os.path.join(root, "scripts", f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    flags = os.environ.get("XLA_FLAGS")
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        if flags is None:
+            os.environ.pop("XLA_FLAGS", None)
+        else:
+            os.environ["XLA_FLAGS"] = flags
+    return mod

@@ -1,9 +1,6 @@
 """scripts/hlo_copies.py finds large copies and names their computation (its parser, on
 a hand-written HLO text; the compile itself is what the script is for)."""
-import importlib.util
-import os
-
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from tests.helpers import load_script
 
 HLO = """\
 %body.1 (p: (s32[8,1025,7])) -> (s32[8,1025,7]) {
@@ -20,18 +17,7 @@ ENTRY %main.2 (a: f32[4,4096]) -> f32[4,4096] {
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "hlo_copies", os.path.join(ROOT, "scripts", "hlo_copies.py"))
-    mod = importlib.util.module_from_spec(spec)
-    flags = os.environ.get("XLA_FLAGS")
-    try:
-        spec.loader.exec_module(mod)
-    finally:     # the script pins one device for its own process: keep it out of ours
-        if flags is None:
-            os.environ.pop("XLA_FLAGS", None)
-        else:
-            os.environ["XLA_FLAGS"] = flags
-    return mod
+    return load_script("hlo_copies")
 
 
 def test_large_copies_are_listed_with_their_computation():

@@ -2,28 +2,10 @@
 compiled runner copies no tree array inside the lane loop: with one lane XLA used to copy
 child_visits [1, M, A] every iteration (9x slower per step; ``airec_jax.search.lane_step._rows``).
 """
-import importlib.util
-import os
-
 from airec_jax.play.runner import run_cell
+from tests.helpers import load_script
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PER_EPISODE = ("episode_returns", "episode_undiscounted_returns", "episode_steps")
-
-
-def _hlo_copies():
-    spec = importlib.util.spec_from_file_location(
-        "hlo_copies", os.path.join(ROOT, "scripts", "hlo_copies.py"))
-    mod = importlib.util.module_from_spec(spec)
-    flags = os.environ.get("XLA_FLAGS")
-    try:
-        spec.loader.exec_module(mod)
-    finally:     # the script pins one device for its own process: keep it out of ours
-        if flags is None:
-            os.environ.pop("XLA_FLAGS", None)
-        else:
-            os.environ["XLA_FLAGS"] = flags
-    return mod
 
 
 def test_a_lone_episode_plays_on_one_lane_and_is_the_same_episode():
@@ -36,7 +18,7 @@ def test_a_lone_episode_plays_on_one_lane_and_is_the_same_episode():
 
 
 def test_a_one_lane_runner_copies_no_tree_array():
-    mod = _hlo_copies()
+    mod = load_script("hlo_copies")
     for domain in ("tiger", "maintenance"):
         args = mod.parser().parse_args(["--domain", domain, "--sims", "8", "--episodes", "1"])
         text, lanes, M = mod.runner_hlo(args)
