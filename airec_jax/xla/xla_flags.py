@@ -10,7 +10,10 @@ loop whose bytes accessed are below ``xla_cpu_small_while_loop_byte_threshold`` 
 1024 bytes) into a "small call": one function, emitted in full, with no dispatch inside.
 :data:`THRESHOLD` makes every loop of our programs small (the lane loop, its backups, the
 hash probes, the scatters of the real step): 1.2-2.1x faster runs on one core at 1024
-sims (``scripts/small_loops_ab.py`` prints both ways; README, Benchmarks).
+sims when it came in (``scripts/small_loops_ab.py`` prints both ways; README,
+Benchmarks), 8.3x on Maintenance and 2.9x on RockSample on the program of 396d99e
+(results/bench/fusion_emitters_ce40b16.txt). It pays only under XLA's classic CPU
+emitter (:mod:`airec_jax.xla.xla_options`).
 
 Results are bit-identical: the same HLO runs, only its dispatch changes
 (``scripts/verify_cells.py`` on the committed cells; ``tests/xla/test_xla_flags.py``).

@@ -5,9 +5,13 @@ Maintenance POMCP executable has about 470 fusions). XLA 0.10's default CPU path
 every fusion through its MLIR fusion emitters. On our executables those kernels run
 several times slower: Maintenance medium POMCP at 8192 sims, 4 episodes, ran 10.6x
 longer with them (10.58 s against 1.00 s; ``scripts/compile_profile.py --compare-emitters
---sims 8192 --episodes 4``, results/bench/fusion_emitters_ce40b16.txt). The MLIR path
-also spends most of the compile in pattern rewriting (the classic LLVM IR emitter
-compiles in 0.6x the time). Both emit the same arithmetic, so every result is
+--sims 8192 --episodes 4``, results/bench/fusion_emitters_ce40b16.txt; 4.7-5.6x at 1024
+sims on Maintenance, RockSample and the hotel). The gap is the small-loop flag's
+(:mod:`airec_jax.xla.xla_flags`): XLA compiles a small while loop into one kernel well
+only under the classic emitter (8.3x on Maintenance, 2.9x on RockSample there); under
+the MLIR emitters the flag gains nothing or costs (2.45x slower on RockSample), and with
+it off they are the faster emitter (1.3-1.9x). The MLIR path also spends most of the
+compile in pattern rewriting (the classic LLVM IR emitter compiles in 0.6x the time). Both emit the same arithmetic, so every result is
 bit-identical (the committed cells are verified with ``scripts/verify_cells.py``).
 
 The option goes into each jit (``jax.jit(..., compiler_options=...)``), never into
@@ -60,7 +64,9 @@ def compiler_options() -> dict:
     warnings.warn(f"airec_jax: JAX {jax.__version__}'s XLA has no classic CPU fusion "
                   "emitter (xla_cpu_use_fusion_emitters); planner runs on the CPU may be "
                   "several times slower than on JAX 0.10.x (10.6x on Maintenance at 8192 "
-                  "sims). Results are the same.", RuntimeWarning, stacklevel=2)
+                  "sims), and AIREC_XLA_SMALL_LOOPS=0 may then be faster (it was on JAX "
+                  "0.10 without the classic emitter). Results are the same.",
+                  RuntimeWarning, stacklevel=2)
     return {}
 
 
