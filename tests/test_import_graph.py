@@ -1,13 +1,11 @@
 """The package's folders are layers (scripts/import_graph.py): no import cycle, lazy
 imports included, and no import from a lower folder to a higher one or between peers."""
-import importlib.util
 import os
 
+from tests.helpers import load_script
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-spec = importlib.util.spec_from_file_location(
-    "import_graph", os.path.join(REPO, "scripts", "import_graph.py"))
-graph_mod = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(graph_mod)
+graph_mod = load_script("import_graph")
 
 
 def test_no_cycle_and_no_import_against_the_layers():

@@ -182,12 +182,9 @@ def test_readme_hotel_finding_is_the_committed_cells():
     """The README's hotel finding: its ranges of PGS - POMCP and RAGE - POMCP in combined
     SE (1024 and 4096 sims, every perceive level) are the committed cells' (100 episodes
     each), and POMCP and PGS at 1024 agree with the C++ run here within 2.5 SE."""
-    import importlib.util
     from airec_jax.experiments import plots
-    spec = importlib.util.spec_from_file_location(
-        "differences", os.path.join(REPO, "scripts", "differences.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from tests.helpers import load_script
+    mod = load_script("differences")
     readme = open(os.path.join(REPO, "README.md"), encoding="utf-8").read()
     text = " ".join(readme[readme.index("* The insect hotel, the authors' ECMR study"):]
                     .split("\n\n")[0].split())

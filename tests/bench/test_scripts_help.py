@@ -12,6 +12,8 @@ import sys
 
 import pytest
 
+from tests.helpers import load_script
+
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SCRIPTS = sorted(glob.glob(os.path.join(ROOT, "scripts", "*.py")))
 
@@ -31,11 +33,7 @@ def test_script_help_exits_zero(path):
 def test_rocksample_table_writes_its_readme_table_in_place(tmp_path):
     """scripts/rocksample_table.py --write-readme replaces the README's table (the rows
     after its header) and nothing else; a README without the table is a one-line error."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(
-        "rocksample_table", os.path.join(ROOT, "scripts", "rocksample_table.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("rocksample_table")
     head = "| planner | sims | ours | C++ (rolloutKnowledge) | ours s | C++ s |"
     text = f"intro\n\n{head}\n|---|\n| old | row |\n\nafter\n"
     new = [head, "|---|---|", "| new | 1 |", "| new | 2 |"]
@@ -58,11 +56,7 @@ def test_committed_rocksample_table_is_the_committed_cells(tmp_path):
     every figure): a cell committed without `rocksample_table.py --write-readme` fails.
     In a git checkout it reads the committed files (HEAD), not the working tree, where a
     sweep under way rewrites its cells chunk by chunk."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(
-        "rocksample_table", os.path.join(ROOT, "scripts", "rocksample_table.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("rocksample_table")
     results = os.path.join(ROOT, "results")
     if os.path.isdir(os.path.join(ROOT, ".git")) or os.path.isfile(os.path.join(ROOT, ".git")):
         archive = subprocess.run(["git", "archive", "HEAD", "results/rocksample",

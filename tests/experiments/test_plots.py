@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tests.helpers import airec_in_process, assert_one_line_cli_error
+from tests.helpers import airec_in_process, assert_one_line_cli_error, load_script
 
 from airec_jax.experiments import plots, sweep
 from airec_jax.io import write_json_atomic
@@ -290,11 +290,7 @@ def test_each_figure_title_counts_its_own_cells(tmp_path, monkeypatch):
 def test_differences_script_by_hand(tmp_path):
     """scripts/differences.py: every planner against POMCP at every budget both ran, in
     combined SE, with the episode counts; --sims keeps the budgets asked for."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(
-        "differences", os.path.join(REPO, "scripts", "differences.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("differences")
     fake_cell(tmp_path, "hotel", "p85", "pomcp", 64, -30.0, 1.0)
     fake_cell(tmp_path, "hotel", "p85", "pomcp", 128, -28.0, 1.0)
     fake_cell(tmp_path, "hotel", "p85", "pgs", 64, -10.0, 1.0, episodes=50)

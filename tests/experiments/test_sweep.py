@@ -13,7 +13,7 @@ import sys
 import pytest
 
 from tests.helpers import (airec_in_process, assert_one_line_cli_error, kill_sweep_when,
-                           sweep_args)
+                           load_script, sweep_args)
 
 from airec_jax.experiments import presets, sweep
 from airec_jax.config import ConfigError
@@ -543,7 +543,6 @@ def test_a_parallel_sims_cell_is_the_same_cell_only_at_the_burst_it_was_played_w
     left a committed W = 16 cell that no longer replayed); with W = 1 the burst is free.
     verify_cells replays such records with their recorded burst, and refuses one that
     predates recording it instead of calling it DIFFERENT."""
-    import importlib.util
     from airec_jax.experiments.sweep_cells import cell_differences, schedule_burst
     w16 = sweep.Cell("assembly", "default", "pomcp", 64, 4, options=(("parallel_sims", 16),))
     w1 = sweep.Cell("assembly", "default", "pomcp", 64, 4)
@@ -568,10 +567,7 @@ def test_a_parallel_sims_cell_is_the_same_cell_only_at_the_burst_it_was_played_w
     assert cell_differences(record(w16, 1), more) == {"episodes": (4, 8),   # not: differs
                                                       "rollout_burst": (1, 4)}
 
-    spec = importlib.util.spec_from_file_location(
-        "verify_cells", os.path.join(REPO, "scripts", "verify_cells.py"))
-    vc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(vc)
+    vc = load_script("verify_cells")
     assert vc.replay_options(record(w16, 1)) == {"parallel_sims": 16, "rollout_burst": 1}
     assert vc.replay_options(record(w16, None)) is None
     assert vc.replay_options(record(pinned, 4)) == {"parallel_sims": 16, "rollout_burst": 2}
