@@ -5,13 +5,14 @@ Maintenance POMCP executable has about 470 fusions). XLA 0.10's default CPU path
 every fusion through its MLIR fusion emitters. On our executables those kernels run
 several times slower: Maintenance medium POMCP at 8192 sims, 4 episodes, ran 10.6x
 longer with them (10.58 s against 1.00 s; ``scripts/compile_profile.py --compare-emitters
---sims 8192 --episodes 4``, results/bench/fusion_emitters_ce40b16.txt; 4.7-5.6x at 1024
+--sims 8192 --episodes 4``, results/bench/fusion_emitters_ce40b16.txt; 4.5-5.6x at 1024
 sims on Maintenance, RockSample and the hotel). The gap is the small-loop flag's
 (:mod:`airec_jax.xla.xla_flags`): XLA compiles a small while loop into one kernel well
 only under the classic emitter (8.3x on Maintenance, 2.9x on RockSample there); under
 the MLIR emitters the flag gains nothing or costs (2.45x slower on RockSample), and with
 it off they are the faster emitter (1.3-1.9x). The MLIR path also spends most of the
-compile in pattern rewriting (the classic LLVM IR emitter compiles in 0.6x the time). Both emit the same arithmetic, so every result is
+compile in pattern rewriting (the classic LLVM IR emitter compiles in 0.6-0.9x the
+time). Both emit the same arithmetic, so every result is
 bit-identical (the committed cells are verified with ``scripts/verify_cells.py``).
 
 The option goes into each jit (``jax.jit(..., compiler_options=...)``), never into
@@ -42,7 +43,9 @@ def known(options: dict) -> bool:
     import jax
     try:
         jax.jit(lambda x: x + 1, compiler_options=options).lower(1.0).compile()
-    except Exception:       # JaxRuntimeError: INVALID_ARGUMENT: No such compile option
+    except Exception as e:      # JaxRuntimeError: INVALID_ARGUMENT: No such compile option
+        if "compile option" not in str(e):
+            raise
         return False
     return True
 
@@ -70,7 +73,32 @@ def compiler_options() -> dict:
     return {}
 
 
+class _Jit:
+    """``jax.jit(fun, compiler_options=compiler_options(), **kwargs)``, made at the first
+    call or attribute read (``.lower``, ...), not where it is declared: on an untested JAX
+    :func:`compiler_options` compiles a probe, which starts JAX's backends, and our
+    executables are declared at import, before the CLI sets the CPU device count."""
+
+    def __init__(self, fun, kwargs):
+        functools.update_wrapper(self, fun)
+        self._fun, self._kwargs, self._jitted = fun, kwargs, None
+
+    def _get(self):
+        if self._jitted is None:
+            import jax
+            self._jitted = jax.jit(self._fun, compiler_options=compiler_options() or None,
+                                   **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        return self._get()(*args, **kwargs)
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+
 def jit(fun, **kwargs):
-    """``jax.jit`` with :func:`compiler_options`."""
-    import jax
-    return jax.jit(fun, compiler_options=compiler_options() or None, **kwargs)
+    """``jax.jit`` with :func:`compiler_options` (built on first use)."""
+    return _Jit(fun, kwargs)

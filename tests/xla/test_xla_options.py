@@ -58,3 +58,28 @@ def test_an_older_jax_without_the_option_passes_nothing_quietly(fresh):
 def test_the_environment_keeps_xla_default(fresh):
     fresh.setenv("AIREC_JAX_FUSION_EMITTERS", "1")
     assert xla_options.compiler_options() == {}
+
+
+def test_a_declared_executable_asks_xla_nothing_until_first_use(fresh):
+    """Our executables are declared at import, before the CLI sets the CPU device count:
+    the probe (a compile, which starts JAX's backends) waits for the first call."""
+    asked = []
+    fresh.setattr(jax, "__version__", "0.12.0")
+    fresh.setattr(xla_options, "known", lambda options: asked.append(options) or True)
+
+    def double(x):
+        """Twice x."""
+        return 2 * x
+    f = xla_options.jit(double, static_argnums=())
+    assert asked == [] and f.__name__ == "double" and f.__doc__ == "Twice x."
+    assert int(f(3)) == 6 and asked == [xla_options.CLASSIC_EMITTER]
+    assert "multiply" in f.lower(1).as_text()                       # .lower passes through
+    assert int(f(4)) == 8 and len(asked) == 1                       # asked once
+
+
+def test_a_failure_other_than_an_unknown_option_is_raised(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("backend 'cpu' failed to initialize")
+    monkeypatch.setattr(jax, "jit", broken)
+    with pytest.raises(RuntimeError, match="failed to initialize"):
+        xla_options.known(xla_options.CLASSIC_EMITTER)
