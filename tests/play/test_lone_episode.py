@@ -25,3 +25,20 @@ def test_a_one_lane_runner_copies_no_tree_array():
         assert lanes == 1
         tree_copies = [c for c in mod.copies(text, 1) if c[3][:2] == (1, M)]
         assert tree_copies == [], (domain, tree_copies)
+
+
+def test_planner_plan_copies_no_tree_array():
+    """Planner.plan searches one tree (the Python API): its executable holds no copy of a
+    [1, M, ...] tree array either (it ran 11x slower per plan with them)."""
+    from airec_jax import Planner
+    from airec_jax.api import _key
+    from airec_jax.search.search_core import SearchSetup
+    mod = load_script("hlo_copies")
+    p = Planner("maintenance", sims=8)
+    b = p.initial_belief(seed=0)
+    k_search, k_final = p._split(_key(1))
+    text = p._plan.lower(p.params, p.knobs, k_search, k_final, b.buffer, b.count_array,
+                         b.table, b.feature_on_array).compile().as_text()
+    M = SearchSetup(p.domain, p.config, p.knobs).capacity
+    tree_copies = [c for c in mod.copies(text, 1) if c[3][:2] == (1, M)]
+    assert tree_copies == []
